@@ -1,0 +1,54 @@
+//! `reg`: offline RL on natively simulated MuJoCo. Each subcommand lives in its own module
+//! and calls into the library.
+
+mod bench;
+mod collect;
+mod dataset;
+mod rollout;
+mod score;
+mod train;
+
+use clap::{Parser, Subcommand};
+use std::process::ExitCode;
+
+#[derive(Parser)]
+#[command(name = "reg", version, about = "Offline RL (REG, IQL, BC) on native MuJoCo D4RL environments")]
+struct Cli {
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Subcommand)]
+enum Command {
+    /// Train a policy offline (REG, IQL or BC) on a D4RL-layout HDF5 dataset.
+    Train(train::Args),
+    /// Roll a policy out in a native env and write a D4RL-layout dataset.
+    Collect(collect::Args),
+    /// Inspect or combine datasets.
+    Dataset(dataset::Args),
+    /// D4RL normalized score of an undiscounted return.
+    Score(score::Args),
+    /// Roll out a random policy and print the returns (a quick check of an env).
+    Rollout(rollout::Args),
+    /// Measure training and simulation speed.
+    Bench(bench::Args),
+}
+
+fn main() -> ExitCode {
+    let cli = Cli::parse();
+    let result = match cli.command {
+        Command::Train(a) => train::run(a),
+        Command::Collect(a) => collect::run(a),
+        Command::Dataset(a) => dataset::run(a),
+        Command::Score(a) => score::run(a),
+        Command::Rollout(a) => rollout::run(a),
+        Command::Bench(a) => bench::run(a),
+    };
+    match result {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("error: {e:#}");
+            ExitCode::FAILURE
+        }
+    }
+}

@@ -1,0 +1,122 @@
+//! Names → environments: `hopper`, `walker2d`, `halfcheetah`, `ant`, and every D4RL dataset
+//! name built on them (`hopper-medium-v2`, `hopper_medium-v2.hdf5`, ...).
+
+use super::locomotion::{self, Robot};
+use super::{Env, EnvError};
+
+/// What a name resolves to.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+pub enum EnvKind {
+    /// A Gym-MuJoCo locomotion robot.
+    Locomotion(Robot),
+}
+
+impl EnvKind {
+    /// Canonical env name.
+    pub fn name(self) -> &'static str {
+        match self {
+            EnvKind::Locomotion(r) => r.name(),
+        }
+    }
+
+    /// Every canonical env name.
+    pub fn all_names() -> Vec<&'static str> {
+        vec!["hopper", "walker2d", "halfcheetah", "ant"]
+    }
+}
+
+const LOCOMOTION_DATASETS: [&str; 6] = [
+    "random",
+    "medium",
+    "expert",
+    "medium-replay",
+    "medium-expert",
+    "full-replay",
+];
+
+/// Normalises a user-given name: lower case, file extension and directories dropped, `_`
+/// read as `-` (D4RL's files are named `hopper_medium-v2.hdf5`).
+pub fn normalize_name(name: &str) -> String {
+    let base = name.rsplit('/').next().unwrap_or(name);
+    let base = base
+        .strip_suffix(".hdf5")
+        .or_else(|| base.strip_suffix(".h5"))
+        .unwrap_or(base);
+    base.to_ascii_lowercase().replace('_', "-")
+}
+
+/// Resolves an env or D4RL dataset name.
+pub fn resolve(name: &str) -> Result<EnvKind, EnvError> {
+    let n = normalize_name(name);
+    let robots = [
+        Robot::Hopper,
+        Robot::Walker2d,
+        Robot::HalfCheetah,
+        Robot::Ant,
+    ];
+    for robot in robots {
+        let r = robot.name();
+        if n == r {
+            return Ok(EnvKind::Locomotion(robot));
+        }
+        if let Some(rest) = n.strip_prefix(r).and_then(|s| s.strip_prefix('-')) {
+            let rest = ["-v0", "-v1", "-v2"]
+                .iter()
+                .find_map(|v| rest.strip_suffix(v))
+                .unwrap_or(rest);
+            if LOCOMOTION_DATASETS.contains(&rest) {
+                return Ok(EnvKind::Locomotion(robot));
+            }
+        }
+    }
+    Err(EnvError::Unknown {
+        name: name.to_string(),
+        close: close_matches(&n, &known_names()),
+    })
+}
+
+/// Every name `resolve` accepts (canonical envs and D4RL dataset names).
+pub fn known_names() -> Vec<String> {
+    let mut names: Vec<String> = EnvKind::all_names().iter().map(|s| s.to_string()).collect();
+    for robot in ["hopper", "walker2d", "halfcheetah", "ant"] {
+        for ds in LOCOMOTION_DATASETS {
+            for v in ["v0", "v1", "v2"] {
+                names.push(format!("{robot}-{ds}-{v}"));
+            }
+        }
+    }
+    names
+}
+
+/// Up to five names within a small edit distance of `name`, closest first.
+pub fn close_matches(name: &str, candidates: &[String]) -> Vec<String> {
+    let mut scored: Vec<(usize, &String)> = candidates
+        .iter()
+        .map(|c| (edit_distance(name, c), c))
+        .filter(|(d, c)| *d <= (c.len() / 3).max(2) || c.starts_with(name))
+        .collect();
+    scored.sort();
+    scored.into_iter().take(5).map(|(_, c)| c.clone()).collect()
+}
+
+fn edit_distance(a: &str, b: &str) -> usize {
+    let b: Vec<char> = b.chars().collect();
+    let mut prev: Vec<usize> = (0..=b.len()).collect();
+    for (i, ca) in a.chars().enumerate() {
+        let mut cur = vec![i + 1; b.len() + 1];
+        for (j, &cb) in b.iter().enumerate() {
+            cur[j + 1] = (prev[j] + usize::from(ca != cb))
+                .min(prev[j + 1] + 1)
+                .min(cur[j] + 1);
+        }
+        prev = cur;
+    }
+    prev[b.len()]
+}
+
+/// Builds the environment a name resolves to.
+pub fn make(name: &str) -> Result<Box<dyn Env>, EnvError> {
+    match resolve(name)? {
+        EnvKind::Locomotion(robot) => Ok(Box::new(locomotion::make(robot)?)),
+    }
+}
