@@ -4,8 +4,16 @@
 //! - [`envs`]: D4RL's locomotion environments and AntMaze, the name registry.
 //! - [`data`]: D4RL's HDF5 datasets, read, validated, preprocessed and collected.
 //! - [`policy`]: the policy interface collection and evaluation share.
+//! - [`algo`]: REG, IQL and BC training, checkpoints, the trained policy.
+//! - [`eval`]: policy evaluation in the native envs (normalized scores).
+//! - [`bench`]: named speed measurements behind `reg bench`.
+//! - [`plot`]: figures (the paper's Appendix B, learning curves, maze trajectories) as PNG.
 
+pub mod algo;
+pub mod bench;
 pub mod data;
 pub mod envs;
+pub mod eval;
 pub mod mujoco;
+pub mod plot;
 pub mod policy;

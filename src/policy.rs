@@ -14,6 +14,8 @@ pub struct ActionSample {
 
 /// Something that maps observations to actions in [-1, 1].
 pub trait Policy: Send + Sync {
+    /// Observation width the policy reads.
+    fn obs_dim(&self) -> usize;
     /// Action width.
     fn act_dim(&self) -> usize;
     /// The deterministic (evaluation) action for each of the `obs.len() / obs_dim` rows.
@@ -39,6 +41,10 @@ impl RandomPolicy {
 }
 
 impl Policy for RandomPolicy {
+    fn obs_dim(&self) -> usize {
+        self.obs_dim
+    }
+
     fn act_dim(&self) -> usize {
         self.act_dim
     }

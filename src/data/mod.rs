@@ -1,5 +1,31 @@
 //! D4RL datasets: the HDF5 layout read and written, validation, `qlearning_dataset`
 //! transitions, IQL's preprocessing, and native collection.
+//!
+//! - [`hdf5io`]: the on-disk layout (every variant D4RL ships), read and written.
+//! - [`Dataset`]: one file in memory (every array once, as f32), [`Dataset::validate`],
+//!   [`Dataset::into_transitions`] (d4rl's `qlearning_dataset`), episode splitting, stitching.
+//! - [`preprocess`]: IQL's reward scaling and action clipping, chosen from the env kind.
+//! - [`collect`]: rolling a policy in a native env into a D4RL-layout file.
+//! - [`load_training_data`]: all of the above in one call, for the trainer.
+
+pub mod collect;
+mod error;
+pub mod hdf5io;
+pub mod preprocess;
+
+pub use error::DataError;
+pub use hdf5io::{read, DatasetWriter, MetaValue, ReadOptions};
+pub use preprocess::Preprocessing;
+
+use crate::envs::EnvKind;
+use serde::Serialize;
+use std::collections::BTreeMap;
+use std::ops::Range;
+use std::path::{Path, PathBuf};
+
+/// How far an action may lie outside [-1, 1] before the file is rejected (float rounding of
+/// tanh outputs stays far below this).
+pub const ACTION_TOLERANCE: f32 = 1e-3;
 
 /// Transitions ready for training, as d4rl's `qlearning_dataset` makes them (row-major).
 #[derive(Debug, Clone, Default, PartialEq)]
@@ -30,4 +56,435 @@ impl Transitions {
     pub fn is_empty(&self) -> bool {
         self.rewards.is_empty()
     }
+}
+
+/// A per-step array of `infos/` (qpos, qvel, action_log_probs, goal), row-major f32.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Table {
+    /// Entries per row (1 for a vector).
+    pub width: usize,
+    /// True for a `(N,)` array, false for `(N, width)`.
+    pub one_d: bool,
+    /// `N × width` values.
+    pub data: Vec<f32>,
+}
+
+/// One D4RL-layout file in memory: the raw rows, each array held once as f32.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Dataset {
+    /// Where it was read from (named in every error).
+    pub path: PathBuf,
+    /// Observation width.
+    pub obs_dim: usize,
+    /// Action width.
+    pub act_dim: usize,
+    /// `N × obs_dim`.
+    pub observations: Vec<f32>,
+    /// `N × act_dim`.
+    pub actions: Vec<f32>,
+    /// `N` (squeezed from `(N, 1)` when stored so).
+    pub rewards: Vec<f32>,
+    /// `N`: true MDP terminations (`terminals != 0`).
+    pub terminals: Vec<bool>,
+    /// `N`: time-limit truncations, when the file has them.
+    pub timeouts: Option<Vec<bool>>,
+    /// `N × obs_dim`, when the file has them (AntMaze files do not).
+    pub next_observations: Option<Vec<f32>>,
+    /// Every `infos/*` key the file has (loaded or not).
+    pub info_keys: Vec<String>,
+    /// `infos/*` arrays by name (`qpos`, …), loaded only with [`ReadOptions::infos`].
+    pub infos: BTreeMap<String, Table>,
+    /// `metadata/*` scalars by full key; arrays described by dtype and shape.
+    pub metadata: BTreeMap<String, String>,
+}
+
+impl Dataset {
+    /// Reads `file` (see [`hdf5io::read`]).
+    pub fn read(file: &Path, opts: ReadOptions) -> Result<Dataset, DataError> {
+        hdf5io::read(file, opts)
+    }
+
+    /// Number of raw rows.
+    pub fn len(&self) -> usize {
+        self.rewards.len()
+    }
+
+    /// True when the file has no rows.
+    pub fn is_empty(&self) -> bool {
+        self.rewards.is_empty()
+    }
+
+    /// Whether row `i` is a timeout.
+    pub fn timeout(&self, i: usize) -> bool {
+        self.timeouts.as_ref().is_some_and(|t| t[i])
+    }
+
+    /// The environment this file belongs to: from its file name (`hopper-medium-v2.hdf5`)
+    /// or else from `metadata/env`.
+    pub fn env_kind(&self) -> Option<EnvKind> {
+        let name = self.path.file_name()?.to_string_lossy().to_string();
+        crate::envs::registry::resolve(&name)
+            .ok()
+            .or_else(|| crate::envs::registry::resolve(self.metadata.get("metadata/env")?).ok())
+    }
+
+    /// Content checks: every value finite, actions within [-1, 1] (± [`ACTION_TOLERANCE`]),
+    /// and, given the env's `(name, obs_dim, act_dim)`, the widths match it.
+    pub fn validate(&self, env: Option<(&str, usize, usize)>) -> Result<(), DataError> {
+        if let Some((name, obs_dim, act_dim)) = env {
+            for (key, got, expected) in [
+                ("observations", self.obs_dim, obs_dim),
+                ("actions", self.act_dim, act_dim),
+            ] {
+                if got != expected {
+                    return Err(DataError::WidthMismatch {
+                        file: self.path.clone(),
+                        key: key.into(),
+                        env: name.into(),
+                        got,
+                        expected,
+                    });
+                }
+            }
+        }
+        let mut arrays: Vec<(&str, &[f32], usize)> = vec![
+            ("observations", &self.observations, self.obs_dim),
+            ("actions", &self.actions, self.act_dim),
+            ("rewards", &self.rewards, 1),
+        ];
+        if let Some(next) = &self.next_observations {
+            arrays.push(("next_observations", next, self.obs_dim));
+        }
+        for (key, data, width) in arrays {
+            if let Some(pos) = data.iter().position(|x| !x.is_finite()) {
+                return Err(DataError::NonFinite {
+                    file: self.path.clone(),
+                    key: key.into(),
+                    row: pos / width.max(1),
+                    column: pos % width.max(1),
+                    value: data[pos],
+                });
+            }
+        }
+        let limit = 1.0 + ACTION_TOLERANCE;
+        if let Some(pos) = self.actions.iter().position(|a| a.abs() > limit) {
+            return Err(DataError::ActionOutOfRange {
+                file: self.path.clone(),
+                row: pos / self.act_dim.max(1),
+                column: pos % self.act_dim.max(1),
+                value: self.actions[pos],
+            });
+        }
+        Ok(())
+    }
+
+    /// Indices of the rows `qlearning_dataset` keeps: every row but the last, less timeouts.
+    fn kept(&self, i: usize) -> bool {
+        i + 1 < self.len() && !self.timeout(i)
+    }
+
+    /// Whether the stored `next_observations[i]` disagrees with `observations[i + 1]`
+    /// (an episode end the flags do not mark).
+    fn next_mismatch(&self, i: usize, next_i: &[f32]) -> bool {
+        let d = self.obs_dim;
+        let following = &self.observations[(i + 1) * d..(i + 2) * d];
+        let sq: f32 = next_i
+            .iter()
+            .zip(following)
+            .map(|(a, b)| (a - b) * (a - b))
+            .sum();
+        sq.sqrt() > 1e-6
+    }
+
+    /// Episodes over the kept transitions (ranges of transition indices), by the rule of
+    /// `algorithm.md`: an episode ends at a terminal, before a dropped timeout row, where the
+    /// stored `next_observations[i]` differs from `observations[i + 1]` by more than 1e-6, and
+    /// at the end. This equals IQL's split of d4rl's `qlearning_dataset` output.
+    pub fn episodes(&self) -> Vec<Range<usize>> {
+        let ends: Vec<bool> = (0..self.len())
+            .filter(|&i| self.kept(i))
+            .map(|i| self.ends_episode(i))
+            .collect();
+        ranges_from_ends(&ends)
+    }
+
+    fn ends_episode(&self, i: usize) -> bool {
+        let d = self.obs_dim;
+        self.terminals[i]
+            || !self.kept(i + 1)
+            || self
+                .next_observations
+                .as_ref()
+                .is_some_and(|n| self.next_mismatch(i, &n[i * d..(i + 1) * d]))
+    }
+
+    /// d4rl's `qlearning_dataset` (`terminate_on_end=False`): for each row i but the last,
+    /// skipping timeout rows, `(obs[i], act[i], r[i], obs[i + 1], terminals[i] != 0)`. The
+    /// stored `next_observations` are not used (as in d4rl). Consumes the dataset and reuses
+    /// its buffers, so the peak memory is the raw arrays plus at most one `N × obs_dim`
+    /// buffer. Also returns the [`episodes`](Self::episodes).
+    pub fn into_transitions(mut self) -> (Transitions, Vec<Range<usize>>) {
+        let (d, a, n) = (self.obs_dim, self.act_dim, self.len());
+        let stored = self.next_observations.take();
+        let has_stored = stored.is_some();
+        let mut next = stored.unwrap_or_else(|| vec![0.0; n * d]);
+        let mut dones = Vec::with_capacity(n.saturating_sub(1));
+        let mut ends = Vec::with_capacity(n.saturating_sub(1));
+        let mut k = 0;
+        for i in 0..n {
+            if !self.kept(i) {
+                continue;
+            }
+            // Row i's stored next obs is read before slot k <= i is overwritten.
+            let mismatch = has_stored && self.next_mismatch(i, &next[i * d..(i + 1) * d]);
+            ends.push(self.terminals[i] || !self.kept(i + 1) || mismatch);
+            next[k * d..(k + 1) * d].copy_from_slice(&self.observations[(i + 1) * d..(i + 2) * d]);
+            self.observations.copy_within(i * d..(i + 1) * d, k * d);
+            self.actions.copy_within(i * a..(i + 1) * a, k * a);
+            self.rewards[k] = self.rewards[i];
+            dones.push(if self.terminals[i] { 1.0 } else { 0.0 });
+            k += 1;
+        }
+        self.observations.truncate(k * d);
+        self.actions.truncate(k * a);
+        self.rewards.truncate(k);
+        next.truncate(k * d);
+        let t = Transitions {
+            obs_dim: d,
+            act_dim: a,
+            observations: self.observations,
+            actions: self.actions,
+            rewards: self.rewards,
+            next_observations: next,
+            dones,
+        };
+        (t, ranges_from_ends(&ends))
+    }
+
+    /// D4RL's medium-expert stitching (`stitch_dataset.py`): `a` cut after its last
+    /// terminal or timeout, then all of `b`. Keys present in only one file are dropped
+    /// (`next_observations`, `infos/*`); a missing `timeouts` counts as all false.
+    pub fn concat(a: &Dataset, b: &Dataset) -> Result<Dataset, DataError> {
+        if a.obs_dim != b.obs_dim || a.act_dim != b.act_dim {
+            return Err(DataError::Incompatible {
+                a: a.path.clone(),
+                b: b.path.clone(),
+                detail: format!(
+                    "observation/action widths {}/{} vs {}/{}",
+                    a.obs_dim, a.act_dim, b.obs_dim, b.act_dim
+                ),
+            });
+        }
+        let cut = (0..a.len())
+            .rev()
+            .find(|&i| a.terminals[i] || a.timeout(i))
+            .map_or(0, |i| i + 1);
+        let join = |x: &[f32], y: &[f32], w: usize| [&x[..cut * w], y].concat();
+        let join_flags = |x: &[bool], y: &[bool]| [&x[..cut], y].concat();
+        let timeouts_a = a.timeouts.clone().unwrap_or_else(|| vec![false; a.len()]);
+        let timeouts_b = b.timeouts.clone().unwrap_or_else(|| vec![false; b.len()]);
+        let next = match (&a.next_observations, &b.next_observations) {
+            (Some(x), Some(y)) => Some(join(x, y, a.obs_dim)),
+            _ => None,
+        };
+        let mut infos = BTreeMap::new();
+        for (name, ta) in &a.infos {
+            if let Some(tb) = b.infos.get(name) {
+                if ta.width == tb.width && ta.one_d == tb.one_d {
+                    let data = join(&ta.data, &tb.data, ta.width);
+                    infos.insert(name.clone(), Table { data, ..ta.clone() });
+                }
+            }
+        }
+        Ok(Dataset {
+            path: a.path.clone(),
+            obs_dim: a.obs_dim,
+            act_dim: a.act_dim,
+            observations: join(&a.observations, &b.observations, a.obs_dim),
+            actions: join(&a.actions, &b.actions, a.act_dim),
+            rewards: join(&a.rewards, &b.rewards, 1),
+            terminals: join_flags(&a.terminals, &b.terminals),
+            timeouts: Some(join_flags(&timeouts_a, &timeouts_b)),
+            next_observations: next,
+            info_keys: infos.keys().map(|k| format!("infos/{k}")).collect(),
+            infos,
+            metadata: BTreeMap::new(),
+        })
+    }
+
+    /// Statistics `reg dataset info` prints.
+    pub fn summary(&self) -> Summary {
+        let episodes = self.episodes();
+        // Rewards of kept transitions, indexed like the episodes.
+        let kept_rewards: Vec<f32> = (0..self.len())
+            .filter(|&i| self.kept(i))
+            .map(|i| self.rewards[i])
+            .collect();
+        let returns = episode_returns(&kept_rewards, &episodes);
+        let env = self.env_kind();
+        let stat = |f: fn(&[f64]) -> f64| (!returns.is_empty()).then(|| f(&returns));
+        let (rmin, rmean, rmax) = (
+            stat(|r| r.iter().cloned().fold(f64::INFINITY, f64::min)),
+            stat(|r| r.iter().sum::<f64>() / r.len() as f64),
+            stat(|r| r.iter().cloned().fold(f64::NEG_INFINITY, f64::max)),
+        );
+        let normalized = env.and_then(|k| {
+            Some(NormalizedReturns {
+                min: normalized_score(k, rmin?)?,
+                mean: normalized_score(k, rmean?)?,
+                max: normalized_score(k, rmax?)?,
+            })
+        });
+        Summary {
+            file: self.path.display().to_string(),
+            env: env.map(|k| k.name().to_string()),
+            rows: self.len(),
+            transitions: kept_rewards.len(),
+            episodes: episodes.len(),
+            terminals: self.terminals.iter().filter(|&&t| t).count(),
+            timeouts: self
+                .timeouts
+                .as_ref()
+                .map(|t| t.iter().filter(|&&t| t).count()),
+            obs_dim: self.obs_dim,
+            act_dim: self.act_dim,
+            has_next_observations: self.next_observations.is_some(),
+            return_min: rmin,
+            return_mean: rmean,
+            return_max: rmax,
+            normalized,
+            info_keys: self.info_keys.clone(),
+            metadata: self.metadata.clone(),
+        }
+    }
+}
+
+/// D4RL normalized score ×100 of a return (`envs::score`), for an env with references.
+fn normalized_score(kind: EnvKind, ret: f64) -> Option<f64> {
+    crate::envs::score::normalized_score(kind.name(), ret).ok()
+}
+
+/// Episode ranges from per-transition "ends here" flags (the last always ends one).
+fn ranges_from_ends(ends: &[bool]) -> Vec<Range<usize>> {
+    let mut out = Vec::new();
+    let mut start = 0;
+    for (k, &end) in ends.iter().enumerate() {
+        if end || k + 1 == ends.len() {
+            out.push(start..k + 1);
+            start = k + 1;
+        }
+    }
+    out
+}
+
+/// Undiscounted return of each episode.
+pub fn episode_returns(rewards: &[f32], episodes: &[Range<usize>]) -> Vec<f64> {
+    episodes
+        .iter()
+        .map(|r| rewards[r.clone()].iter().map(|&x| x as f64).sum())
+        .collect()
+}
+
+/// Normalized scores (×100) of the episode-return statistics.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct NormalizedReturns {
+    /// Of the minimum return.
+    pub min: f64,
+    /// Of the mean return.
+    pub mean: f64,
+    /// Of the maximum return.
+    pub max: f64,
+}
+
+/// What `reg dataset info` reports.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct Summary {
+    /// The file.
+    pub file: String,
+    /// The env it resolves to, if any.
+    pub env: Option<String>,
+    /// Raw rows.
+    pub rows: usize,
+    /// Transitions `qlearning_dataset` keeps.
+    pub transitions: usize,
+    /// Episodes (algorithm.md's rule).
+    pub episodes: usize,
+    /// Rows with `terminals` set.
+    pub terminals: usize,
+    /// Rows with `timeouts` set (None: no such key).
+    pub timeouts: Option<usize>,
+    /// Observation width.
+    pub obs_dim: usize,
+    /// Action width.
+    pub act_dim: usize,
+    /// Whether `next_observations` is stored.
+    pub has_next_observations: bool,
+    /// Smallest episode return.
+    pub return_min: Option<f64>,
+    /// Mean episode return.
+    pub return_mean: Option<f64>,
+    /// Largest episode return.
+    pub return_max: Option<f64>,
+    /// D4RL normalized scores of those, when the env is known.
+    pub normalized: Option<NormalizedReturns>,
+    /// `infos/*` keys present.
+    pub info_keys: Vec<String>,
+    /// `metadata/*` values.
+    pub metadata: BTreeMap<String, String>,
+}
+
+/// A dataset ready for training.
+#[derive(Debug, Clone)]
+pub struct TrainingData {
+    /// Preprocessed transitions.
+    pub transitions: Transitions,
+    /// The env the dataset belongs to.
+    pub env: EnvKind,
+    /// What was applied.
+    pub preprocessing: Preprocessing,
+    /// Facts about the preprocessing (episode count, reward scale).
+    pub report: preprocess::Report,
+}
+
+/// Reads, validates, converts and preprocesses a dataset for training: the env comes from
+/// `env` (a name) or else from the file (name or `metadata/env`).
+pub fn load_training_data(file: &Path, env: Option<&str>) -> Result<TrainingData, DataError> {
+    training_data_from(Dataset::read(file, ReadOptions::default())?, env)
+}
+
+/// [`load_training_data`] for a dataset already in memory (consumed: its buffers become the
+/// transitions').
+pub fn training_data_from(d: Dataset, env: Option<&str>) -> Result<TrainingData, DataError> {
+    let file = d.path.clone();
+    let kind = match env {
+        Some(name) => crate::envs::registry::resolve(name).map_err(|e| DataError::Invalid(format!("{e}")))?,
+        None => d.env_kind().ok_or_else(|| {
+            DataError::Invalid(format!(
+                "{}: cannot tell the environment from the file name or metadata/env; name it explicitly",
+                file.display()
+            ))
+        })?,
+    };
+    let envi = crate::envs::make(kind.name()).map_err(|cause| DataError::Env {
+        env: kind.name().into(),
+        cause,
+    })?;
+    d.validate(Some((kind.name(), envi.obs_dim(), envi.act_dim())))?;
+    let (mut transitions, episodes) = d.into_transitions();
+    if transitions.is_empty() {
+        return Err(DataError::Invalid(format!(
+            "{}: no transitions to train on",
+            file.display()
+        )));
+    }
+    let preprocessing = Preprocessing::for_env(kind);
+    let report = preprocessing
+        .apply(&mut transitions, &episodes)
+        .map_err(|e| DataError::Invalid(format!("{}: {e}", file.display())))?;
+    Ok(TrainingData {
+        transitions,
+        env: kind,
+        preprocessing,
+        report,
+    })
 }

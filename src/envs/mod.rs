@@ -5,8 +5,11 @@
 //! joins the two behind the [`Env`] interface with D4RL's `NormalizedBoxEnv` action mapping
 //! and gym's `TimeLimit`.
 
+pub mod antmaze;
 pub mod locomotion;
+pub mod pointmass;
 pub mod registry;
+pub mod score;
 
 pub use registry::{make, EnvKind};
 
@@ -338,6 +341,12 @@ impl<T: Task> Env for TaskEnv<T> {
     }
 
     fn set_fixed_goal(&mut self, goal: [f64; 2]) -> Result<(), EnvError> {
+        if goal.iter().any(|g| !g.is_finite()) {
+            return Err(EnvError::Invalid(format!(
+                "goal {goal:?} for env {} must be finite",
+                self.task.spec().name
+            )));
+        }
         if self.task.set_fixed_goal(goal) {
             Ok(())
         } else {

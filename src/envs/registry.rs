@@ -1,6 +1,8 @@
 //! Names → environments: `hopper`, `walker2d`, `halfcheetah`, `ant`, and every D4RL dataset
-//! name built on them (`hopper-medium-v2`, `hopper_medium-v2.hdf5`, ...).
+//! name built on them (`hopper-medium-v2`, `hopper_medium-v2.hdf5`, ...), and AntMaze
+//! (`antmaze-umaze`, `antmaze-large-play-v2`, D4RL's `Ant_maze_*.hdf5` file names).
 
+use super::antmaze::{self, GoalSchedule, Maze};
 use super::locomotion::{self, Robot};
 use super::{Env, EnvError};
 
@@ -9,6 +11,8 @@ use super::{Env, EnvError};
 pub enum EnvKind {
     /// A Gym-MuJoCo locomotion robot.
     Locomotion(Robot),
+    /// AntMaze in one of the three mazes, with its goal schedule (`-v2`: per episode).
+    AntMaze(Maze, GoalSchedule),
 }
 
 impl EnvKind {
@@ -16,12 +20,17 @@ impl EnvKind {
     pub fn name(self) -> &'static str {
         match self {
             EnvKind::Locomotion(r) => r.name(),
+            EnvKind::AntMaze(maze, goals) => antmaze::env_name(maze, goals),
         }
     }
 
     /// Every canonical env name.
     pub fn all_names() -> Vec<&'static str> {
-        vec!["hopper", "walker2d", "halfcheetah", "ant"]
+        let mut names = vec!["hopper", "walker2d", "halfcheetah", "ant"];
+        for goals in [GoalSchedule::PerEpisode, GoalSchedule::PerInstance] {
+            names.extend(Maze::ALL.map(|maze| antmaze::env_name(maze, goals)));
+        }
+        names
     }
 }
 
@@ -69,6 +78,9 @@ pub fn resolve(name: &str) -> Result<EnvKind, EnvError> {
             }
         }
     }
+    if let Some((maze, goals)) = antmaze::parse_name(&n) {
+        return Ok(EnvKind::AntMaze(maze, goals));
+    }
     Err(EnvError::Unknown {
         name: name.to_string(),
         close: close_matches(&n, &known_names()),
@@ -85,6 +97,7 @@ pub fn known_names() -> Vec<String> {
             }
         }
     }
+    names.extend(antmaze::known_names());
     names
 }
 
@@ -116,7 +129,12 @@ fn edit_distance(a: &str, b: &str) -> usize {
 
 /// Builds the environment a name resolves to.
 pub fn make(name: &str) -> Result<Box<dyn Env>, EnvError> {
+    // The project's own test task (not a D4RL env, so not an EnvKind).
+    if normalize_name(name) == "pointmass" {
+        return Ok(Box::new(super::pointmass::make()?));
+    }
     match resolve(name)? {
         EnvKind::Locomotion(robot) => Ok(Box::new(locomotion::make(robot)?)),
+        EnvKind::AntMaze(maze, goals) => Ok(Box::new(antmaze::make(maze, goals)?)),
     }
 }

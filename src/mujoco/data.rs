@@ -69,7 +69,8 @@ impl Data {
         &mut self,
         f: impl FnOnce(*const ffi::mjModel, *mut ffi::mjData),
     ) -> Result<(), MujocoError> {
-        let before: Vec<i32> = self.d().warning.iter().map(|w| w.number).collect();
+        let before: [i32; WARNING_NAMES.len()] =
+            std::array::from_fn(|i| self.d().warning.get(i).map_or(0, |w| w.number));
         f(self.model.raw(), self.ptr);
         take_engine_error()?;
         let time = self.time();

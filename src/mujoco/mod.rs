@@ -83,6 +83,10 @@ fn install_handlers() {
     });
 }
 
+/// MuJoCo's `mju_error` returns to its caller once a user handler returns. Load-time errors
+/// come back through mj_loadXML's error buffer and are safe; an engine error inside a step
+/// (e.g. an arena overflow) is reported as [`MujocoError::Engine`] after the call, and the
+/// `Data` should be reset before further use.
 extern "C" fn on_error(msg: *const c_char) {
     let text = c_text(msg);
     // Never unwind across the FFI: record the error, the caller turns it into a Result.

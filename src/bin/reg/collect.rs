@@ -1,10 +1,128 @@
-//! PLACEHOLDER (in progress this session): `reg collect`.
+//! `reg collect`: roll a policy in a native env and write a D4RL-layout dataset.
+
+use anyhow::Context;
+use indicatif::{ProgressBar, ProgressStyle};
+use reg::data::collect::{collect, CollectConfig};
+use reg::policy::{Policy, RandomPolicy};
+use std::path::PathBuf;
 
 /// Arguments of `reg collect`.
 #[derive(clap::Args)]
-pub struct Args {}
+pub struct Args {
+    /// Environment (`hopper`, `antmaze-umaze`, a D4RL dataset name, ...).
+    #[arg(long)]
+    env: String,
+    /// `random`, or a checkpoint file to roll out.
+    #[arg(long, default_value = "random")]
+    policy: String,
+    /// Steps (rows) to collect.
+    #[arg(long)]
+    steps: Option<usize>,
+    /// Stop after this many finished episodes (whichever of --steps/--episodes comes first).
+    #[arg(long)]
+    episodes: Option<usize>,
+    /// Seed of the env resets and the policy/noise RNG.
+    #[arg(long, default_value_t = 0)]
+    seed: u64,
+    /// Output HDF5 file (written as FILE.partial, renamed when complete).
+    #[arg(long)]
+    out: PathBuf,
+    /// Standard deviation of Gaussian noise added to each action (then clipped to [-1, 1]).
+    #[arg(long, default_value_t = 0.0)]
+    noise: f64,
+    /// No progress bar.
+    #[arg(long)]
+    quiet: bool,
+}
+
+fn load_policy(
+    spec: &str,
+    obs_dim: usize,
+    act_dim: usize,
+) -> anyhow::Result<(Box<dyn Policy>, String)> {
+    if spec == "random" {
+        return Ok((
+            Box::new(RandomPolicy::new(obs_dim, act_dim)),
+            "random".into(),
+        ));
+    }
+    let policy = reg::algo::load_policy(std::path::Path::new(spec))
+        .with_context(|| format!("--policy {spec}: loading the checkpoint"))?;
+    // The policy trait does not expose its observation width: the checkpoint's metadata does.
+    let info = reg::algo::checkpoint::read_info(std::path::Path::new(spec))
+        .with_context(|| format!("--policy {spec}: reading the checkpoint metadata"))?;
+    if info.obs_dim != obs_dim || policy.act_dim() != act_dim {
+        anyhow::bail!(
+            "--policy {spec}: the checkpoint (trained for env {}) has observation/action widths {}/{}, this env needs {obs_dim}/{act_dim}",
+            info.env,
+            info.obs_dim,
+            policy.act_dim()
+        );
+    }
+    // `metadata/algorithm`: the trainer's algorithm, the first word of the policy's description.
+    let describe = policy.describe();
+    let algorithm = describe
+        .split_whitespace()
+        .next()
+        .unwrap_or("checkpoint")
+        .to_string();
+    Ok((policy, algorithm))
+}
 
 /// Runs `reg collect`.
-pub fn run(_args: Args) -> anyhow::Result<()> {
-    anyhow::bail!("reg collect is not implemented yet")
+pub fn run(args: Args) -> anyhow::Result<()> {
+    if args.steps.is_none() && args.episodes.is_none() {
+        anyhow::bail!("give --steps N and/or --episodes K");
+    }
+    if args.steps == Some(0) || args.episodes == Some(0) {
+        anyhow::bail!("--steps/--episodes must be at least 1");
+    }
+    let mut env = reg::envs::make(&args.env).with_context(|| format!("--env {}", args.env))?;
+    let (policy, algorithm) = load_policy(&args.policy, env.obs_dim(), env.act_dim())?;
+    let cfg = CollectConfig {
+        steps: args.steps,
+        episodes: args.episodes,
+        seed: args.seed,
+        noise: args.noise,
+        algorithm,
+    };
+    let bar = if args.quiet {
+        ProgressBar::hidden()
+    } else if let Some(n) = args.steps {
+        ProgressBar::new(n as u64)
+    } else {
+        ProgressBar::new_spinner()
+    };
+    bar.set_style(
+        ProgressStyle::with_template(
+            "{elapsed_precise} [{bar:40}] {pos}/{len} steps {per_sec} eta {eta}",
+        )
+        .unwrap_or_else(|_| ProgressStyle::default_bar())
+        .progress_chars("=> "),
+    );
+    let started = std::time::Instant::now();
+    let stats = collect(env.as_mut(), policy.as_ref(), &cfg, &args.out, &mut |n| {
+        bar.set_position(n as u64)
+    })
+    .with_context(|| format!("collecting {} into {}", args.env, args.out.display()))?;
+    bar.finish_and_clear();
+    let secs = started.elapsed().as_secs_f64();
+    let mean = if stats.returns.is_empty() {
+        "-".to_string()
+    } else {
+        format!(
+            "{:.2}",
+            stats.returns.iter().sum::<f64>() / stats.returns.len() as f64
+        )
+    };
+    println!(
+        "wrote {}: {} steps, {} episodes ({} terminals, {} timeouts), mean return {mean}, {:.0} steps/s",
+        args.out.display(),
+        stats.steps,
+        stats.episodes,
+        stats.terminals,
+        stats.timeouts,
+        stats.steps as f64 / secs.max(1e-9)
+    );
+    Ok(())
 }

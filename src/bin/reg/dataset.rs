@@ -1,10 +1,176 @@
-//! PLACEHOLDER (in progress this session): `reg dataset`.
+//! `reg dataset`: inspect (`info`) or stitch (`concat`) D4RL-layout HDF5 datasets.
+
+use anyhow::Context;
+use reg::data::{hdf5io, Dataset, ReadOptions};
+use std::path::PathBuf;
 
 /// Arguments of `reg dataset`.
 #[derive(clap::Args)]
-pub struct Args {}
+pub struct Args {
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(clap::Subcommand)]
+enum Command {
+    /// Validate a dataset and print its rows, transitions, episodes and return statistics.
+    Info {
+        /// The HDF5 file.
+        file: PathBuf,
+        /// Print JSON instead of text.
+        #[arg(long)]
+        json: bool,
+        /// The environment, when neither the file name nor metadata/env tells it.
+        #[arg(long)]
+        env: Option<String>,
+        /// Also build the training transitions and apply IQL's preprocessing, and print
+        /// what it did (episodes, reward scale, actions clipped).
+        #[arg(long)]
+        preprocess: bool,
+    },
+    /// D4RL's medium-expert stitching: A cut after its last terminal/timeout, then B.
+    Concat {
+        /// First file (cut after its last episode end).
+        a: PathBuf,
+        /// Second file (kept whole).
+        b: PathBuf,
+        /// Output file.
+        #[arg(long)]
+        out: PathBuf,
+    },
+}
 
 /// Runs `reg dataset`.
-pub fn run(_args: Args) -> anyhow::Result<()> {
-    anyhow::bail!("reg dataset is not implemented yet")
+pub fn run(args: Args) -> anyhow::Result<()> {
+    match args.command {
+        Command::Info {
+            file,
+            json,
+            env,
+            preprocess,
+        } => info(file, json, env, preprocess),
+        Command::Concat { a, b, out } => concat(a, b, out),
+    }
+}
+
+fn info(file: PathBuf, json: bool, env: Option<String>, preprocess: bool) -> anyhow::Result<()> {
+    let mut d = Dataset::read(&file, ReadOptions::default())?;
+    if let Some(name) = &env {
+        // An explicit env counts as metadata/env for resolution.
+        reg::envs::registry::resolve(name).with_context(|| format!("--env {name}"))?;
+        d.metadata.insert("metadata/env".into(), name.clone());
+    }
+    let kind = if env.is_some() {
+        env.as_deref()
+            .and_then(|n| reg::envs::registry::resolve(n).ok())
+    } else {
+        d.env_kind()
+    };
+    let spec = match kind {
+        Some(k) => {
+            let e =
+                reg::envs::make(k.name()).with_context(|| format!("building env {}", k.name()))?;
+            Some((k.name(), e.obs_dim(), e.act_dim()))
+        }
+        None => None,
+    };
+    d.validate(spec)?;
+    let mut s = d.summary();
+    if let Some(k) = kind {
+        s.env = Some(k.name().to_string());
+    }
+    let report = if preprocess {
+        let name = kind.map(|k| k.name());
+        // The summary is taken; the arrays are handed to the trainer's path as they are.
+        let t = reg::data::training_data_from(d, name)?;
+        Some((t.preprocessing, t.report))
+    } else {
+        drop(d);
+        None
+    };
+    if json {
+        let mut v = serde_json::to_value(&s)?;
+        if let Some((p, r)) = &report {
+            v["preprocessing"] = serde_json::json!({ "kind": p, "report": r });
+        }
+        println!("{}", serde_json::to_string_pretty(&v)?);
+        return Ok(());
+    }
+    let opt = |x: Option<f64>| x.map_or("-".to_string(), |v| format!("{v:.3}"));
+    println!("file          {}", s.file);
+    println!(
+        "env           {}",
+        s.env
+            .as_deref()
+            .unwrap_or("unknown (no width check, no normalized score)")
+    );
+    println!("obs/act dims  {} / {}", s.obs_dim, s.act_dim);
+    println!("rows          {}", s.rows);
+    println!(
+        "transitions   {} (qlearning_dataset: timeout rows and the last row dropped)",
+        s.transitions
+    );
+    println!("episodes      {}", s.episodes);
+    println!("terminals     {}", s.terminals);
+    println!(
+        "timeouts      {}",
+        s.timeouts
+            .map_or("none (no timeouts key)".to_string(), |t| t.to_string())
+    );
+    println!(
+        "next_obs      {}",
+        if s.has_next_observations {
+            "stored"
+        } else {
+            "absent"
+        }
+    );
+    println!(
+        "return        min {}  mean {}  max {}",
+        opt(s.return_min),
+        opt(s.return_mean),
+        opt(s.return_max)
+    );
+    if let Some(n) = &s.normalized {
+        println!(
+            "normalized    min {:.2}  mean {:.2}  max {:.2}",
+            n.min, n.mean, n.max
+        );
+    }
+    if !s.info_keys.is_empty() {
+        println!("infos         {}", s.info_keys.join(", "));
+    }
+    if let Some((p, r)) = &report {
+        println!(
+            "preprocess    {p:?}: {} episodes, returns {:.3}..{:.3}, rewards x {:.6} + {}, {} action entries clipped",
+            r.episodes, r.return_min, r.return_max, r.reward_scale, r.reward_shift, r.actions_clipped
+        );
+    }
+    for (k, v) in &s.metadata {
+        println!("{k:<32} {v}");
+    }
+    Ok(())
+}
+
+fn concat(a: PathBuf, b: PathBuf, out: PathBuf) -> anyhow::Result<()> {
+    let opts = ReadOptions { infos: true };
+    let da = Dataset::read(&a, opts)?;
+    let db = Dataset::read(&b, opts)?;
+    da.validate(None)?;
+    db.validate(None)?;
+    let c = Dataset::concat(&da, &db)?;
+    let meta = [(
+        "metadata/stitched_from".to_string(),
+        reg::data::MetaValue::Str(format!("{} + {}", a.display(), b.display())),
+    )];
+    let rows = hdf5io::write(&out, &c, &meta)?;
+    println!(
+        "wrote {} ({rows} rows: {} from {}, {} from {})",
+        out.display(),
+        rows - db.len(),
+        a.display(),
+        db.len(),
+        b.display()
+    );
+    Ok(())
 }

@@ -4,6 +4,8 @@
 mod bench;
 mod collect;
 mod dataset;
+mod figure;
+mod plot;
 mod rollout;
 mod score;
 mod train;
@@ -32,6 +34,10 @@ enum Command {
     Rollout(rollout::Args),
     /// Measure training and simulation speed.
     Bench(bench::Args),
+    /// Figures of the paper that need no training run (`reg figure regression`).
+    Figure(figure::Args),
+    /// Learning curves of training runs: normalized score and OPG diagnostics.
+    Plot(plot::Args),
 }
 
 fn main() -> ExitCode {
@@ -43,6 +49,8 @@ fn main() -> ExitCode {
         Command::Score(a) => score::run(a),
         Command::Rollout(a) => rollout::run(a),
         Command::Bench(a) => bench::run(a),
+        Command::Figure(a) => figure::run(a),
+        Command::Plot(a) => plot::run(a),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

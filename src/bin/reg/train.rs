@@ -1,10 +1,169 @@
-//! PLACEHOLDER (in progress this session): `reg train`.
+//! `reg train`: offline training (REG, IQL or BC) on a D4RL-layout HDF5 dataset.
+
+use anyhow::{bail, Context};
+use reg::algo::{self, Algo, PgBaseline, TrainConfig, TrainOptions};
+use std::path::PathBuf;
 
 /// Arguments of `reg train`.
 #[derive(clap::Args)]
-pub struct Args {}
+pub struct Args {
+    /// D4RL-layout HDF5 file (e.g. hopper-medium-v2.hdf5).
+    #[arg(long)]
+    dataset: PathBuf,
+    /// Environment (default: from the dataset name or its metadata/env).
+    #[arg(long)]
+    env: Option<String>,
+    /// Algorithm.
+    #[arg(long, value_enum)]
+    algo: Option<Algo>,
+    /// REG value regularisation α (default: the dataset's Table-2 preset).
+    #[arg(long)]
+    alpha: Option<f64>,
+    /// REG orthogonal policy-gradient strength λ (default: the preset; 0 = WBC only).
+    #[arg(long)]
+    lambda: Option<f64>,
+    /// Baseline of REG's policy-gradient term.
+    #[arg(long, value_enum)]
+    pg_baseline: Option<PgBaseline>,
+    /// Gradient steps [default: 1000000].
+    #[arg(long)]
+    steps: Option<usize>,
+    /// Minibatch size [default: 512].
+    #[arg(long)]
+    batch: Option<usize>,
+    /// Seed of initialisation, sampling and policy noise [default: 0].
+    #[arg(long)]
+    seed: Option<u64>,
+    /// Evaluate every K steps [default: 10000; AntMaze 20000]; 0 = only at the end.
+    #[arg(long)]
+    eval_every: Option<usize>,
+    /// Episodes per evaluation [default: 10; AntMaze 50]; 0 = no evaluation.
+    #[arg(long)]
+    eval_episodes: Option<usize>,
+    /// Write a train line to log.jsonl every K steps [default: 1000].
+    #[arg(long)]
+    log_every: Option<usize>,
+    /// Write ckpt_<step>.safetensors every K steps [default: 100000]; 0 = only final.
+    #[arg(long)]
+    checkpoint_every: Option<usize>,
+    /// Continue the run in --out from its newest checkpoint.
+    #[arg(long)]
+    resume: bool,
+    /// No progress bar.
+    #[arg(long)]
+    quiet: bool,
+    /// Run directory (config.json, log.jsonl, checkpoints).
+    #[arg(long)]
+    out: PathBuf,
+}
+
+impl Args {
+    /// Applies every flag given explicitly.
+    fn apply(&self, c: &mut TrainConfig) {
+        if let Some(v) = self.alpha {
+            c.alpha = v;
+        }
+        if let Some(v) = self.lambda {
+            c.lambda = v;
+        }
+        if let Some(v) = self.pg_baseline {
+            c.pg_baseline = v;
+        }
+        if let Some(v) = self.steps {
+            c.steps = v;
+        }
+        if let Some(v) = self.batch {
+            c.batch_size = v;
+        }
+        if let Some(v) = self.seed {
+            c.seed = v;
+        }
+        if let Some(v) = self.eval_every {
+            c.eval_every = v;
+        }
+        if let Some(v) = self.eval_episodes {
+            c.eval_episodes = v;
+        }
+        if let Some(v) = self.log_every {
+            c.log_every = v;
+        }
+        if let Some(v) = self.checkpoint_every {
+            c.checkpoint_every = v;
+        }
+        if let Some(v) = self.algo {
+            c.algo = v;
+        }
+    }
+}
 
 /// Runs `reg train`.
-pub fn run(_args: Args) -> anyhow::Result<()> {
-    anyhow::bail!("reg train is not implemented yet")
+pub fn run(args: Args) -> anyhow::Result<()> {
+    let data = reg::data::load_training_data(&args.dataset, args.env.as_deref())
+        .with_context(|| format!("loading dataset {}", args.dataset.display()))?;
+    let env = data.env.name().to_string();
+    let dataset = algo::config::dataset_name(&args.dataset.to_string_lossy());
+    let stored = args.out.join("config.json");
+    let mut config = if args.resume && stored.is_file() {
+        let text = std::fs::read_to_string(&stored)
+            .with_context(|| format!("reading {}", stored.display()))?;
+        serde_json::from_str::<TrainConfig>(&text)
+            .with_context(|| format!("{}: not a reg training config", stored.display()))?
+    } else {
+        TrainConfig::resolve(
+            args.algo.unwrap_or(Algo::Reg),
+            &env,
+            &dataset,
+            args.alpha,
+            args.lambda,
+        )?
+    };
+    args.apply(&mut config);
+    if config.env != env {
+        bail!(
+            "{}: the run in {} was trained on env {}, this dataset is for {env}",
+            args.dataset.display(),
+            args.out.display(),
+            config.env
+        );
+    }
+    eprintln!(
+        "reg train: {} on {} (env {}, {} transitions, {} episodes), alpha {} lambda {}, {} steps, batch {} -> {}",
+        config.algo.name(),
+        dataset,
+        env,
+        data.transitions.len(),
+        data.report.episodes,
+        config.alpha,
+        config.lambda,
+        config.steps,
+        config.batch_size,
+        args.out.display()
+    );
+    let opts = TrainOptions {
+        out: args.out.clone(),
+        resume: args.resume,
+        progress: !args.quiet,
+    };
+    let summary = algo::train(config, &data.transitions, &opts)?;
+    if let Some(from) = summary.resumed_from {
+        eprintln!("resumed from step {from}");
+    }
+    if let Some(r) = &summary.final_eval {
+        match (r.score_mean, r.score_std) {
+            (Some(m), Some(s)) => println!(
+                "final evaluation ({} episodes): normalized score {m:.1} ± {s:.1}, return {:.1} ± {:.1}",
+                r.episodes.len(),
+                r.return_mean,
+                r.return_std
+            ),
+            _ => println!(
+                "final evaluation ({} episodes): return {:.1} ± {:.1}",
+                r.episodes.len(),
+                r.return_mean,
+                r.return_std
+            ),
+        }
+    }
+    println!("checkpoint: {}", summary.final_checkpoint.display());
+    Ok(())
 }

@@ -1,0 +1,287 @@
+//! Checkpoints: one safetensors file with every network (targets included), the Adam
+//! moments, and in its metadata header the step, Adam step counts, RNG state, env, dims,
+//! algorithm, hyperparameters, dataset name and hash, and the reg version.
+//!
+//! Tensor names are plain (`actor.l0.weight`, `q1_target.l1.bias`,
+//! `adam.actor.m.actor.l0.weight`), f32, so any safetensors reader opens the file.
+
+use super::policy::GaussianPolicy;
+use super::{AlgoError, Learner, StatsAccumulator, TrainConfig};
+use candle_core::{Device, Tensor, Var};
+use rand_chacha::ChaCha8Rng;
+use safetensors::tensor::{Dtype, SafeTensors, TensorView};
+use std::collections::HashMap;
+use std::path::{Path, PathBuf};
+
+/// Value of the `format` metadata key.
+pub const FORMAT: &str = "reg-checkpoint-v1";
+
+/// What a checkpoint's metadata says.
+#[derive(Debug, Clone, PartialEq)]
+pub struct CheckpointInfo {
+    /// Canonical env name.
+    pub env: String,
+    /// Observation width.
+    pub obs_dim: usize,
+    /// Action width.
+    pub act_dim: usize,
+    /// Hyperparameters (algorithm included).
+    pub config: TrainConfig,
+    /// Dataset name.
+    pub dataset: String,
+    /// SHA-256 (hex) of the training transitions.
+    pub dataset_sha256: String,
+    /// Updates done when it was written.
+    pub step: usize,
+    /// `reg` version that wrote it.
+    pub reg_version: String,
+}
+
+/// A checkpoint restored into a runnable learner.
+#[derive(Debug)]
+pub struct Checkpoint {
+    /// The metadata.
+    pub info: CheckpointInfo,
+    /// Networks, optimizers, step and RNG exactly as saved.
+    pub learner: Learner,
+    /// The partial log-interval sums at save time.
+    pub log_acc: StatsAccumulator,
+}
+
+fn ckpt_err(path: &Path, message: impl Into<String>) -> AlgoError {
+    AlgoError::Checkpoint {
+        path: path.to_path_buf(),
+        message: message.into(),
+    }
+}
+
+/// Writes `learner` to `path` atomically (a temporary file in the same directory, then a
+/// rename), so a crash never leaves a truncated checkpoint under the final name.
+pub fn save(
+    learner: &Learner,
+    dataset_sha256: &str,
+    log_acc: &StatsAccumulator,
+    path: &Path,
+) -> Result<(), AlgoError> {
+    let mut tensors: Vec<(String, Tensor)> = learner
+        .nets
+        .named_vars()
+        .into_iter()
+        .map(|(n, v)| (n, v.as_tensor().clone()))
+        .collect();
+    tensors.extend(learner.opt.actor.state_tensors("actor"));
+    tensors.extend(learner.opt.value.state_tensors("value"));
+    tensors.extend(learner.opt.critic.state_tensors("critic"));
+    let mut buffers = Vec::with_capacity(tensors.len());
+    for (name, t) in &tensors {
+        let values = t.flatten_all()?.to_vec1::<f32>()?;
+        let bytes: Vec<u8> = values.iter().flat_map(|v| v.to_le_bytes()).collect();
+        buffers.push((name.clone(), t.dims().to_vec(), bytes));
+    }
+    let views = buffers
+        .iter()
+        .map(|(name, shape, bytes)| {
+            TensorView::new(Dtype::F32, shape.clone(), bytes)
+                .map(|v| (name.clone(), v))
+                .map_err(|e| ckpt_err(path, format!("tensor {name}: {e}")))
+        })
+        .collect::<Result<Vec<_>, _>>()?;
+    let c = &learner.config;
+    let mut meta = HashMap::new();
+    meta.insert("format".to_string(), FORMAT.to_string());
+    meta.insert("reg_version".into(), env!("CARGO_PKG_VERSION").into());
+    meta.insert("env".into(), c.env.clone());
+    meta.insert("obs_dim".into(), learner.obs_dim.to_string());
+    meta.insert("act_dim".into(), learner.act_dim.to_string());
+    meta.insert("algo".into(), c.algo.name().into());
+    meta.insert("hyperparameters".into(), json(c));
+    meta.insert("dataset".into(), c.dataset.clone());
+    meta.insert("dataset_sha256".into(), dataset_sha256.into());
+    meta.insert("step".into(), learner.step.to_string());
+    let adam_steps = [
+        learner.opt.actor.step,
+        learner.opt.value.step,
+        learner.opt.critic.step,
+    ];
+    meta.insert("adam_steps".into(), json(&adam_steps));
+    meta.insert("rng".into(), json(&learner.rng));
+    meta.insert("log_acc".into(), json(log_acc));
+    let bytes = safetensors::tensor::serialize(views, Some(meta))
+        .map_err(|e| ckpt_err(path, e.to_string()))?;
+    write_atomic(path, &bytes)
+}
+
+/// Writes `bytes` to `path` through a temporary sibling file and a rename.
+pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<(), AlgoError> {
+    use std::io::Write;
+    let io = |p: &Path| {
+        let p = p.to_path_buf();
+        move |source| AlgoError::Io { path: p, source }
+    };
+    let name = path
+        .file_name()
+        .map(|n| n.to_string_lossy().into_owned())
+        .unwrap_or_default();
+    let tmp = path.with_file_name(format!(".{name}.tmp"));
+    let mut f = std::fs::File::create(&tmp).map_err(io(&tmp))?;
+    f.write_all(bytes).map_err(io(&tmp))?;
+    f.sync_all().map_err(io(&tmp))?;
+    drop(f);
+    std::fs::rename(&tmp, path).map_err(io(path))
+}
+
+/// Compact JSON of a metadata value (these types always serialize).
+fn json<T: serde::Serialize + ?Sized>(value: &T) -> String {
+    serde_json::to_string(value).unwrap_or_default()
+}
+
+/// The raw file and its parsed metadata.
+struct Raw {
+    path: PathBuf,
+    bytes: Vec<u8>,
+    meta: HashMap<String, String>,
+}
+
+impl Raw {
+    fn read(path: &Path) -> Result<Raw, AlgoError> {
+        let bytes = std::fs::read(path).map_err(|source| AlgoError::Io {
+            path: path.to_path_buf(),
+            source,
+        })?;
+        let (_, header) = SafeTensors::read_metadata(&bytes)
+            .map_err(|e| ckpt_err(path, format!("not a readable safetensors file ({e})")))?;
+        let meta = header.metadata().clone().unwrap_or_default();
+        if meta.get("format").map(String::as_str) != Some(FORMAT) {
+            return Err(ckpt_err(
+                path,
+                format!("not a reg checkpoint (metadata key `format` is not {FORMAT:?})"),
+            ));
+        }
+        Ok(Raw {
+            path: path.to_path_buf(),
+            bytes,
+            meta,
+        })
+    }
+
+    fn get(&self, key: &str) -> Result<&str, AlgoError> {
+        self.meta
+            .get(key)
+            .map(String::as_str)
+            .ok_or_else(|| ckpt_err(&self.path, format!("metadata key `{key}` is missing")))
+    }
+
+    fn parse<T: serde::de::DeserializeOwned>(&self, key: &str) -> Result<T, AlgoError> {
+        serde_json::from_str(self.get(key)?)
+            .map_err(|e| ckpt_err(&self.path, format!("metadata key `{key}`: {e}")))
+    }
+
+    fn info(&self) -> Result<CheckpointInfo, AlgoError> {
+        let config: TrainConfig = self.parse("hyperparameters")?;
+        config
+            .validate()
+            .map_err(|e| ckpt_err(&self.path, e.to_string()))?;
+        Ok(CheckpointInfo {
+            env: self.get("env")?.to_string(),
+            obs_dim: self.parse("obs_dim")?,
+            act_dim: self.parse("act_dim")?,
+            dataset: self.get("dataset")?.to_string(),
+            dataset_sha256: self.get("dataset_sha256")?.to_string(),
+            step: self.parse("step")?,
+            reg_version: self.get("reg_version")?.to_string(),
+            config,
+        })
+    }
+
+    fn tensors(&self) -> Result<SafeTensors<'_>, AlgoError> {
+        SafeTensors::deserialize(&self.bytes)
+            .map_err(|e| ckpt_err(&self.path, format!("corrupt tensor data ({e})")))
+    }
+}
+
+/// `(shape, values)` of an f32 tensor, or `None` when absent or of another dtype.
+fn read_f32(st: &SafeTensors<'_>, name: &str) -> Option<(Vec<usize>, Vec<f32>)> {
+    let view = st.tensor(name).ok()?;
+    if view.dtype() != Dtype::F32 {
+        return None;
+    }
+    let values = view
+        .data()
+        .chunks_exact(4)
+        .map(|b| f32::from_le_bytes([b[0], b[1], b[2], b[3]]))
+        .collect();
+    Some((view.shape().to_vec(), values))
+}
+
+/// Reads only the metadata of a checkpoint.
+pub fn read_info(path: &Path) -> Result<CheckpointInfo, AlgoError> {
+    Raw::read(path)?.info()
+}
+
+/// The policy stored in a checkpoint, with the checkpoint's metadata.
+pub fn load_gaussian_policy(path: &Path) -> Result<(CheckpointInfo, GaussianPolicy), AlgoError> {
+    let raw = Raw::read(path)?;
+    let info = raw.info()?;
+    let st = raw.tensors()?;
+    let policy = GaussianPolicy::from_named(
+        |name| read_f32(&st, name),
+        &info.config,
+        info.obs_dim,
+        info.act_dim,
+    )
+    .map_err(|m| ckpt_err(path, m))?;
+    Ok((info, policy))
+}
+
+/// Restores a full training state (networks, Adam moments and steps, RNG, step).
+pub fn load_checkpoint(path: &Path, device: &Device) -> Result<Checkpoint, AlgoError> {
+    let raw = Raw::read(path)?;
+    let info = raw.info()?;
+    let st = raw.tensors()?;
+    let mut learner = Learner::new(
+        info.config.clone(),
+        info.obs_dim,
+        info.act_dim,
+        device.clone(),
+    )?;
+    let fill = |name: &str, var: &Var| -> Result<(), AlgoError> {
+        let (shape, values) = read_f32(&st, name)
+            .ok_or_else(|| ckpt_err(path, format!("f32 tensor {name} is missing")))?;
+        if shape != var.dims() {
+            return Err(ckpt_err(
+                path,
+                format!(
+                    "tensor {name} has shape {shape:?}, expected {:?}",
+                    var.dims()
+                ),
+            ));
+        }
+        var.set(&Tensor::from_vec(values, shape, device)?)?;
+        Ok(())
+    };
+    for (name, var) in learner.nets.named_vars() {
+        fill(&name, &var)?;
+    }
+    for (opt_name, opt) in [
+        ("actor", &learner.opt.actor),
+        ("value", &learner.opt.value),
+        ("critic", &learner.opt.critic),
+    ] {
+        for p in &opt.params {
+            fill(&format!("adam.{opt_name}.m.{}", p.name), &p.m)?;
+            fill(&format!("adam.{opt_name}.v.{}", p.name), &p.v)?;
+        }
+    }
+    let [a, v, c]: [usize; 3] = raw.parse("adam_steps")?;
+    learner.opt.actor.step = a;
+    learner.opt.value.step = v;
+    learner.opt.critic.step = c;
+    learner.rng = raw.parse::<ChaCha8Rng>("rng")?;
+    learner.step = info.step;
+    let log_acc = raw.parse("log_acc")?;
+    Ok(Checkpoint {
+        info,
+        learner,
+        log_acc,
+    })
+}

@@ -1,0 +1,294 @@
+//! Every training hyperparameter in one place, with the defaults of `algorithm.md` and the
+//! paper's per-dataset presets (Table 2).
+
+use super::AlgoError;
+use serde::{Deserialize, Serialize};
+
+/// Which algorithm the trainer runs.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, clap::ValueEnum)]
+#[serde(rename_all = "lowercase")]
+pub enum Algo {
+    /// REG: one-sided value regression + WBC policy with orthogonal policy gradients.
+    Reg,
+    /// IQL: expectile value regression + AWR policy.
+    Iql,
+    /// Behaviour cloning: maximum likelihood of the dataset actions.
+    Bc,
+}
+
+impl Algo {
+    /// Lower-case name (`reg`, `iql`, `bc`).
+    pub fn name(self) -> &'static str {
+        match self {
+            Algo::Reg => "reg",
+            Algo::Iql => "iql",
+            Algo::Bc => "bc",
+        }
+    }
+}
+
+/// What the REG policy-gradient term subtracts from `min(Q1', Q2')(s, a~)`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, clap::ValueEnum)]
+#[serde(rename_all = "lowercase")]
+pub enum PgBaseline {
+    /// Subtract `V(s)`: same expectation as the paper's `g_pg`, much lower variance.
+    Value,
+    /// The paper's formula taken literally (`Q · ∇log π`).
+    None,
+}
+
+/// Hidden-layer nonlinearity.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Activation {
+    /// max(0, x) (MuJoCo locomotion).
+    Relu,
+    /// x · sigmoid(x) (AntMaze).
+    Swish,
+}
+
+/// Which family of D4RL tasks a run belongs to; picks the network shape and IQL's
+/// expectile and temperature.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Domain {
+    /// Gym-MuJoCo locomotion (hopper, walker2d, halfcheetah, ant) and small project tasks.
+    Locomotion,
+    /// AntMaze navigation.
+    AntMaze,
+}
+
+impl Domain {
+    /// The domain an env name belongs to.
+    pub fn of_env(env: &str) -> Domain {
+        if env.starts_with("antmaze") {
+            Domain::AntMaze
+        } else {
+            Domain::Locomotion
+        }
+    }
+}
+
+/// The complete, resolved configuration of a training run (saved as `config.json`).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct TrainConfig {
+    /// Algorithm.
+    pub algo: Algo,
+    /// Canonical env name used for evaluation (`hopper`, `antmaze-umaze`, `pointmass`).
+    pub env: String,
+    /// Dataset name (file stem, e.g. `hopper-medium-v2`).
+    pub dataset: String,
+    /// REG value-regularisation weight α (eq. 10).
+    pub alpha: f64,
+    /// OPG strength λ (eq. 12); 0 is plain WBC.
+    pub lambda: f64,
+    /// Baseline of the REG policy-gradient term.
+    pub pg_baseline: PgBaseline,
+    /// IQL expectile τ.
+    pub expectile: f64,
+    /// IQL inverse temperature β.
+    pub beta: f64,
+    /// Clip of the WBC / AWR weights.
+    pub max_weight: f64,
+    /// Discount γ.
+    pub gamma: f64,
+    /// Polyak rate τ of the target critics.
+    pub tau: f64,
+    /// Adam learning rate of the policy (cosine-decayed to 0 over `steps`).
+    pub lr_policy: f64,
+    /// Adam learning rate of V (constant).
+    pub lr_value: f64,
+    /// Adam learning rate of Q1, Q2 (constant).
+    pub lr_critic: f64,
+    /// Whether the policy learning rate follows a cosine decay.
+    pub cosine_decay: bool,
+    /// Adam β1.
+    pub adam_beta1: f64,
+    /// Adam β2.
+    pub adam_beta2: f64,
+    /// Adam ε.
+    pub adam_eps: f64,
+    /// Hidden layer widths of every network.
+    pub hidden: Vec<usize>,
+    /// Hidden nonlinearity.
+    pub activation: Activation,
+    /// Lower clip of the policy's log standard deviation.
+    pub log_std_min: f64,
+    /// Upper clip of the policy's log standard deviation.
+    pub log_std_max: f64,
+    /// Gradient steps in total.
+    pub steps: usize,
+    /// Minibatch size.
+    pub batch_size: usize,
+    /// Seed of the network initialisation, minibatch sampling and policy noise.
+    pub seed: u64,
+    /// Evaluate every this many steps (0: only at the end).
+    pub eval_every: usize,
+    /// Episodes per evaluation.
+    pub eval_episodes: usize,
+    /// Seed of the first evaluation episode (episode i uses `eval_seed + i`).
+    pub eval_seed: u64,
+    /// Write a `train` log line every this many steps.
+    pub log_every: usize,
+    /// Write `ckpt_<step>.safetensors` every this many steps (0: only `final`).
+    pub checkpoint_every: usize,
+}
+
+/// The D4RL name of a dataset file or name: normalised as the env registry reads names
+/// (`data/hopper_medium-v2.hdf5` → `hopper-medium-v2`), D4RL's AntMaze file names mapped
+/// to their ids (`Ant_maze_u-maze_noisy_multistart_False_multigoal_False_sparse.hdf5` →
+/// `antmaze-umaze-v0`).
+pub fn dataset_name(file_or_name: &str) -> String {
+    let n = crate::envs::registry::normalize_name(file_or_name);
+    crate::envs::antmaze::d4rl_name_from_file(&n).unwrap_or(n)
+}
+
+/// Alpha and lambda of the paper's Table 2 for a D4RL dataset name, with or without a
+/// version suffix (`hopper-medium-v2` → `hopper-medium`).
+pub fn preset(dataset: &str) -> Option<(f64, f64)> {
+    let name = dataset_name(dataset);
+    let name = ["-v0", "-v1", "-v2"]
+        .iter()
+        .find_map(|v| name.strip_suffix(v))
+        .unwrap_or(&name);
+    let table: [(&str, f64, f64); 15] = [
+        ("halfcheetah-medium", 0.2, 0.3),
+        ("hopper-medium", 0.8, 0.4),
+        ("walker2d-medium", 0.8, 0.5),
+        ("halfcheetah-medium-replay", 0.2, 0.6),
+        ("hopper-medium-replay", 0.8, 0.1),
+        ("walker2d-medium-replay", 0.8, 0.4),
+        ("halfcheetah-medium-expert", 0.2, 0.0),
+        ("hopper-medium-expert", 0.8, 0.0),
+        ("walker2d-medium-expert", 0.8, 0.6),
+        ("antmaze-umaze", 0.2, 0.4),
+        ("antmaze-umaze-diverse", 0.5, 0.1),
+        ("antmaze-medium-play", 0.2, 0.4),
+        ("antmaze-medium-diverse", 0.2, 0.4),
+        ("antmaze-large-play", 0.2, 0.4),
+        ("antmaze-large-diverse", 0.2, 0.4),
+    ];
+    table
+        .iter()
+        .find(|(n, _, _)| *n == name)
+        .map(|&(_, a, l)| (a, l))
+}
+
+impl TrainConfig {
+    /// The defaults of `algorithm.md` for `env` (network shape, IQL's τ and β by domain),
+    /// with alpha/lambda from the dataset's preset where there is one (else 0, to be set).
+    pub fn defaults(algo: Algo, env: &str, dataset: &str) -> TrainConfig {
+        let domain = Domain::of_env(env);
+        let (alpha, lambda) = preset(dataset).unwrap_or((0.0, 0.0));
+        let (hidden, activation, expectile, beta, eval_every, eval_episodes) = match domain {
+            Domain::Locomotion => (vec![256, 256], Activation::Relu, 0.7, 3.0, 10_000, 10),
+            Domain::AntMaze => (
+                vec![256, 256, 128, 64],
+                Activation::Swish,
+                0.9,
+                10.0,
+                20_000,
+                50,
+            ),
+        };
+        TrainConfig {
+            algo,
+            env: env.to_string(),
+            dataset: dataset.to_string(),
+            alpha,
+            lambda,
+            pg_baseline: PgBaseline::Value,
+            expectile,
+            beta,
+            max_weight: 100.0,
+            gamma: 0.99,
+            tau: 0.005,
+            lr_policy: 2e-4,
+            lr_value: 2e-4,
+            lr_critic: 2e-4,
+            cosine_decay: true,
+            adam_beta1: 0.9,
+            adam_beta2: 0.999,
+            adam_eps: 1e-8,
+            hidden,
+            activation,
+            log_std_min: -5.0,
+            log_std_max: 2.0,
+            steps: 1_000_000,
+            batch_size: 512,
+            seed: 0,
+            eval_every,
+            eval_episodes,
+            eval_seed: 0,
+            log_every: 1000,
+            checkpoint_every: 100_000,
+        }
+    }
+
+    /// Like [`TrainConfig::defaults`], then applies explicit `alpha`/`lambda`; for REG a
+    /// dataset without a preset needs both, else [`AlgoError::NoPreset`].
+    pub fn resolve(
+        algo: Algo,
+        env: &str,
+        dataset: &str,
+        alpha: Option<f64>,
+        lambda: Option<f64>,
+    ) -> Result<TrainConfig, AlgoError> {
+        let mut config = TrainConfig::defaults(algo, env, dataset);
+        if algo == Algo::Reg && preset(dataset).is_none() && (alpha.is_none() || lambda.is_none()) {
+            return Err(AlgoError::NoPreset {
+                dataset: dataset.to_string(),
+            });
+        }
+        if let Some(a) = alpha {
+            config.alpha = a;
+        }
+        if let Some(l) = lambda {
+            config.lambda = l;
+        }
+        Ok(config)
+    }
+
+    /// Checks ranges that would otherwise give a silent wrong run.
+    pub fn validate(&self) -> Result<(), AlgoError> {
+        let bad = |what: &str| Err(AlgoError::Config(what.to_string()));
+        if self.steps == 0 {
+            return bad("steps must be at least 1");
+        }
+        if self.batch_size == 0 {
+            return bad("batch size must be at least 1");
+        }
+        if self.hidden.is_empty() || self.hidden.contains(&0) {
+            return bad("hidden layer widths must be non-empty and positive");
+        }
+        if !(self.alpha.is_finite() && self.alpha >= 0.0) {
+            return bad("alpha must be a finite number >= 0");
+        }
+        if !(self.lambda.is_finite() && self.lambda >= 0.0) {
+            return bad("lambda must be a finite number >= 0");
+        }
+        if !(0.0..1.0).contains(&self.expectile) || self.expectile <= 0.0 {
+            return bad("expectile must lie in (0, 1)");
+        }
+        if !(0.0..=1.0).contains(&self.gamma) || !(0.0..=1.0).contains(&self.tau) {
+            return bad("gamma and tau must lie in [0, 1]");
+        }
+        if self.log_std_min > self.log_std_max {
+            return bad("log_std_min must not exceed log_std_max");
+        }
+        if self.log_every == 0 {
+            return bad("log interval must be at least 1");
+        }
+        Ok(())
+    }
+
+    /// The policy learning rate for the update made at `step` (0-based): cosine decay from
+    /// `lr_policy` to 0 over `steps`, as optax's `cosine_decay_schedule` in IQL.
+    pub fn policy_lr_at(&self, step: usize) -> f64 {
+        if !self.cosine_decay {
+            return self.lr_policy;
+        }
+        let progress = (step as f64 / self.steps as f64).min(1.0);
+        self.lr_policy * 0.5 * (1.0 + (std::f64::consts::PI * progress).cos())
+    }
+}

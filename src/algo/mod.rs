@@ -1,0 +1,292 @@
+//! Offline RL training: REG (the paper's algorithm), IQL and BC on shared networks, data
+//! sampling and optimizers; checkpoints; the trained Gaussian policy.
+//!
+//! - [`config`]: every hyperparameter ([`TrainConfig`]) and the Table-2 presets.
+//! - [`networks`]: MLPs, V, twin Q with targets, the Gaussian actor.
+//! - [`reg`], [`iql`], [`bc`]: one update step each, readable top to bottom.
+//! - [`Learner`]: networks + optimizers + step + RNG, i.e. everything a checkpoint holds.
+//! - [`checkpoint`]: safetensors save/load with metadata; [`trainer`]: the training loop.
+//! - [`policy`]: the trained actor as a [`crate::policy::Policy`], [`load_policy`].
+
+pub mod adam;
+pub mod batch;
+pub mod bc;
+pub mod checkpoint;
+pub mod config;
+pub mod iql;
+pub mod networks;
+pub mod policy;
+pub mod reg;
+pub mod trainer;
+
+pub use checkpoint::{load_checkpoint, Checkpoint};
+pub use config::{Algo, PgBaseline, TrainConfig};
+pub use policy::{load_policy, GaussianPolicy};
+pub use trainer::{train, TrainOptions, TrainSummary};
+
+use crate::data::Transitions;
+use adam::Adam;
+use batch::Batch;
+use candle_core::Device;
+use networks::Networks;
+use rand::SeedableRng;
+use rand_chacha::ChaCha8Rng;
+use serde::{Deserialize, Serialize};
+use std::path::PathBuf;
+
+/// A training or checkpoint error.
+#[derive(Debug, thiserror::Error)]
+pub enum AlgoError {
+    /// A tensor operation failed.
+    #[error("tensor error: {0}")]
+    Candle(#[from] candle_core::Error),
+    /// A file could not be read or written (the OS error is the `source`).
+    #[error("cannot access {path}")]
+    Io {
+        /// The file.
+        path: PathBuf,
+        /// What went wrong.
+        source: std::io::Error,
+    },
+    /// A checkpoint is missing a piece, malformed, or does not fit.
+    #[error("checkpoint {path}: {message}")]
+    Checkpoint {
+        /// The file.
+        path: PathBuf,
+        /// What is wrong with it.
+        message: String,
+    },
+    /// REG on a dataset without a Table-2 preset and without explicit `--alpha/--lambda`.
+    #[error(
+        "dataset {dataset:?} has no REG preset (paper Table 2 covers the D4RL locomotion \
+         medium/medium-replay/medium-expert and AntMaze datasets); pass --alpha and --lambda"
+    )]
+    NoPreset {
+        /// The dataset name.
+        dataset: String,
+    },
+    /// An invalid hyperparameter.
+    #[error("invalid configuration: {0}")]
+    Config(String),
+    /// The data do not fit the run (dims, emptiness).
+    #[error("dataset {dataset}: {message}")]
+    Data {
+        /// Dataset name.
+        dataset: String,
+        /// What is wrong.
+        message: String,
+    },
+    /// The training directory is not in the expected state.
+    #[error("{path}: {message}")]
+    RunDir {
+        /// The directory.
+        path: PathBuf,
+        /// What is wrong.
+        message: String,
+    },
+    /// An environment error.
+    #[error(transparent)]
+    Env(#[from] crate::envs::EnvError),
+    /// An evaluation failed.
+    #[error("evaluation: {0}")]
+    Eval(#[from] crate::eval::EvalError),
+}
+
+/// What one update step measured (`None`: the algorithm has no such quantity).
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct StepStats {
+    /// Value loss (REG eq. 10 or IQL's expectile loss).
+    pub value_loss: Option<f64>,
+    /// Policy loss: WBC (REG), AWR (IQL) or negative log-likelihood (BC).
+    pub policy_loss: f64,
+    /// Critic loss (eq. 11).
+    pub critic_loss: Option<f64>,
+    /// REG's policy-gradient surrogate loss (λ > 0 only).
+    pub pg_loss: Option<f64>,
+    /// Norm of the WBC (REG) / AWR (IQL) / BC policy gradient.
+    pub g_wbc_norm: Option<f64>,
+    /// Norm of the policy gradient `g_pg` (REG, λ > 0).
+    pub g_pg_norm: Option<f64>,
+    /// `cos(g_wbc, g_pg)` (REG, λ > 0).
+    pub cos_wbc_pg: Option<f64>,
+    /// Fraction of positive WBC weights (REG).
+    pub pos_weight_frac: Option<f64>,
+    /// Policy learning rate used.
+    pub lr_policy: f64,
+    /// Value learning rate used.
+    pub lr_value: f64,
+    /// Critic learning rate used.
+    pub lr_critic: f64,
+}
+
+/// The three optimizers: policy, value, both critics.
+#[derive(Debug)]
+pub struct Optimizers {
+    /// Policy (cosine-decayed learning rate).
+    pub actor: Adam,
+    /// V.
+    pub value: Adam,
+    /// Q1 and Q2 together.
+    pub critic: Adam,
+}
+
+impl Optimizers {
+    /// Fresh Adam state for `nets`.
+    pub fn new(nets: &Networks, config: &TrainConfig) -> candle_core::Result<Optimizers> {
+        let make = |vars, lr| {
+            Adam::new(
+                vars,
+                lr,
+                config.adam_beta1,
+                config.adam_beta2,
+                config.adam_eps,
+            )
+        };
+        Ok(Optimizers {
+            actor: make(nets.actor.named_vars(), config.lr_policy)?,
+            value: make(nets.value.named_vars("value"), config.lr_value)?,
+            critic: make(nets.critic_vars(), config.lr_critic)?,
+        })
+    }
+}
+
+/// Everything that evolves during training: a checkpoint restores exactly this.
+#[derive(Debug)]
+pub struct Learner {
+    /// Hyperparameters.
+    pub config: TrainConfig,
+    /// Observation width.
+    pub obs_dim: usize,
+    /// Action width.
+    pub act_dim: usize,
+    /// Networks.
+    pub nets: Networks,
+    /// Optimizers.
+    pub opt: Optimizers,
+    /// Updates done so far.
+    pub step: usize,
+    /// Minibatch sampling and policy noise.
+    pub rng: ChaCha8Rng,
+    /// Where the tensors live.
+    pub device: Device,
+}
+
+/// Running sums of [`StepStats`] over a log interval (part of a checkpoint, so a resumed
+/// run writes the same averages).
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+pub struct StatsAccumulator {
+    /// Steps summed.
+    pub count: usize,
+    /// Sums (index: value, policy, critic, pg, g_wbc, g_pg, cos, pos_frac); stored as bit
+    /// patterns because JSON float parsing need not round-trip every last bit.
+    #[serde(with = "f64_bits")]
+    pub sums: [f64; 8],
+    /// How many steps had each quantity.
+    pub counts: [usize; 8],
+}
+
+mod f64_bits {
+    use serde::{Deserialize, Deserializer, Serializer};
+
+    pub fn serialize<S: Serializer>(v: &[f64; 8], s: S) -> Result<S::Ok, S::Error> {
+        s.collect_seq(v.iter().map(|x| x.to_bits()))
+    }
+
+    pub fn deserialize<'de, D: Deserializer<'de>>(d: D) -> Result<[f64; 8], D::Error> {
+        let bits = <[u64; 8]>::deserialize(d)?;
+        Ok(bits.map(f64::from_bits))
+    }
+}
+
+impl StatsAccumulator {
+    /// Adds one step.
+    pub fn add(&mut self, s: &StepStats) {
+        self.count += 1;
+        let vals = [
+            s.value_loss,
+            Some(s.policy_loss),
+            s.critic_loss,
+            s.pg_loss,
+            s.g_wbc_norm,
+            s.g_pg_norm,
+            s.cos_wbc_pg,
+            s.pos_weight_frac,
+        ];
+        for (i, v) in vals.iter().enumerate() {
+            if let Some(v) = v {
+                self.sums[i] += v;
+                self.counts[i] += 1;
+            }
+        }
+    }
+
+    /// The mean of quantity `i` (None if no step had it).
+    pub fn mean(&self, i: usize) -> Option<f64> {
+        (self.counts[i] > 0).then(|| self.sums[i] / self.counts[i] as f64)
+    }
+}
+
+impl Learner {
+    /// A fresh learner: networks initialised from `config.seed`, zero Adam state, step 0.
+    pub fn new(
+        config: TrainConfig,
+        obs_dim: usize,
+        act_dim: usize,
+        device: Device,
+    ) -> Result<Learner, AlgoError> {
+        config.validate()?;
+        let nets = Networks::new(&config, obs_dim, act_dim, &device)?;
+        let opt = Optimizers::new(&nets, &config)?;
+        // A stream apart from the initialisation's (which uses the seed's stream 0).
+        let mut rng = ChaCha8Rng::seed_from_u64(config.seed);
+        rng.set_stream(1);
+        Ok(Learner {
+            config,
+            obs_dim,
+            act_dim,
+            nets,
+            opt,
+            step: 0,
+            rng,
+            device,
+        })
+    }
+
+    /// One gradient step of the configured algorithm on a fresh minibatch of `data`.
+    pub fn update(&mut self, data: &Transitions) -> Result<StepStats, AlgoError> {
+        if data.is_empty() || (data.obs_dim, data.act_dim) != (self.obs_dim, self.act_dim) {
+            return Err(AlgoError::Data {
+                dataset: self.config.dataset.clone(),
+                message: format!(
+                    "{} transitions of widths {}/{}; the learner needs at least one of widths {}/{}",
+                    data.len(),
+                    data.obs_dim,
+                    data.act_dim,
+                    self.obs_dim,
+                    self.act_dim
+                ),
+            });
+        }
+        let batch = Batch::sample(data, self.config.batch_size, &mut self.rng, &self.device)?;
+        let c = &self.config;
+        let stats = match c.algo {
+            Algo::Reg => reg::update(
+                &self.nets,
+                &mut self.opt,
+                c,
+                &batch,
+                &mut self.rng,
+                self.step,
+            )?,
+            Algo::Iql => iql::update(&self.nets, &mut self.opt, c, &batch, self.step)?,
+            Algo::Bc => bc::update(&self.nets, &mut self.opt, c, &batch, self.step)?,
+        };
+        self.step += 1;
+        Ok(stats)
+    }
+
+    /// The current policy as a plain-Rust [`GaussianPolicy`] (for evaluation).
+    pub fn policy(&self) -> Result<GaussianPolicy, AlgoError> {
+        GaussianPolicy::from_actor(&self.nets.actor, &self.config, self.obs_dim, self.act_dim)
+    }
+}

@@ -1,0 +1,200 @@
+//! The trained Gaussian actor as a [`Policy`]: a plain-Rust forward pass (no tensors), cheap
+//! per observation and safe to share between evaluation threads.
+
+use super::config::{Activation, TrainConfig};
+use super::networks::Actor;
+use super::{checkpoint, AlgoError};
+use crate::policy::{ActionSample, Policy};
+use rand_chacha::ChaCha8Rng;
+use rand_distr::{Distribution, StandardNormal};
+use std::path::Path;
+
+/// One dense layer, weight `out × in` row-major.
+#[derive(Debug, Clone, PartialEq)]
+struct Dense {
+    weight: Vec<f32>,
+    bias: Vec<f32>,
+    inp: usize,
+    out: usize,
+}
+
+/// The Gaussian policy `N(tanh(MLP(s)), exp(log_std)²)`; its deterministic action is the
+/// mean `tanh(MLP(s))` clipped to [-1, 1].
+#[derive(Debug, Clone, PartialEq)]
+pub struct GaussianPolicy {
+    layers: Vec<Dense>,
+    activation: Activation,
+    /// Already clipped to the configured range.
+    log_std: Vec<f32>,
+    obs_dim: usize,
+    act_dim: usize,
+    description: String,
+}
+
+impl GaussianPolicy {
+    /// Copies the weights of a training actor.
+    pub fn from_actor(
+        actor: &Actor,
+        config: &TrainConfig,
+        obs_dim: usize,
+        act_dim: usize,
+    ) -> Result<GaussianPolicy, AlgoError> {
+        let mut layers = Vec::new();
+        for l in &actor.net.layers {
+            let (out, inp) = l.weight.as_tensor().dims2()?;
+            layers.push(Dense {
+                weight: l.weight.as_tensor().flatten_all()?.to_vec1()?,
+                bias: l.bias.as_tensor().to_vec1()?,
+                inp,
+                out,
+            });
+        }
+        let log_std = actor.log_std.as_tensor().to_vec1::<f32>()?;
+        GaussianPolicy::from_parts(layers, log_std, config, obs_dim, act_dim)
+    }
+
+    fn from_parts(
+        layers: Vec<Dense>,
+        log_std: Vec<f32>,
+        config: &TrainConfig,
+        obs_dim: usize,
+        act_dim: usize,
+    ) -> Result<GaussianPolicy, AlgoError> {
+        let (lo, hi) = (config.log_std_min as f32, config.log_std_max as f32);
+        Ok(GaussianPolicy {
+            layers,
+            activation: config.activation,
+            log_std: log_std.iter().map(|s| s.clamp(lo, hi)).collect(),
+            obs_dim,
+            act_dim,
+            description: format!(
+                "{} gaussian policy, hidden {:?} {:?}, trained on {} ({} steps)",
+                config.algo.name(),
+                config.hidden,
+                config.activation,
+                config.dataset,
+                config.steps
+            ),
+        })
+    }
+
+    /// Builds the policy from named actor tensors (`actor.l<i>.weight`, `actor.l<i>.bias`,
+    /// `actor.log_std`) as a checkpoint stores them; `get(name)` returns `(shape, values)`.
+    pub(crate) fn from_named(
+        mut get: impl FnMut(&str) -> Option<(Vec<usize>, Vec<f32>)>,
+        config: &TrainConfig,
+        obs_dim: usize,
+        act_dim: usize,
+    ) -> Result<GaussianPolicy, String> {
+        let mut layers = Vec::new();
+        let mut expect_in = obs_dim;
+        for i in 0..=config.hidden.len() {
+            let expect_out = config.hidden.get(i).copied().unwrap_or(act_dim);
+            let wname = format!("actor.l{i}.weight");
+            let bname = format!("actor.l{i}.bias");
+            let (ws, w) = get(&wname).ok_or_else(|| format!("tensor {wname} is missing"))?;
+            let (bs, b) = get(&bname).ok_or_else(|| format!("tensor {bname} is missing"))?;
+            if ws != [expect_out, expect_in] || bs != [expect_out] {
+                return Err(format!(
+                    "{wname} has shape {ws:?} and {bname} {bs:?}, expected [{expect_out}, {expect_in}] and [{expect_out}]"
+                ));
+            }
+            layers.push(Dense {
+                weight: w,
+                bias: b,
+                inp: expect_in,
+                out: expect_out,
+            });
+            expect_in = expect_out;
+        }
+        let (ls_shape, log_std) =
+            get("actor.log_std").ok_or_else(|| "tensor actor.log_std is missing".to_string())?;
+        if ls_shape != [act_dim] {
+            return Err(format!(
+                "actor.log_std has shape {ls_shape:?}, expected [{act_dim}]"
+            ));
+        }
+        GaussianPolicy::from_parts(layers, log_std, config, obs_dim, act_dim)
+            .map_err(|e| e.to_string())
+    }
+
+    /// Observation width.
+    pub fn obs_dim(&self) -> usize {
+        self.obs_dim
+    }
+
+    /// The clipped log standard deviation.
+    pub fn log_std(&self) -> &[f32] {
+        &self.log_std
+    }
+
+    /// The Gaussian mean `tanh(MLP(obs))` for one observation.
+    pub fn mean(&self, obs: &[f64]) -> Vec<f32> {
+        let mut h: Vec<f32> = obs.iter().map(|&x| x as f32).collect();
+        let last = self.layers.len() - 1;
+        for (i, l) in self.layers.iter().enumerate() {
+            let mut out = l.bias.clone();
+            for (o, row) in out.iter_mut().zip(l.weight.chunks_exact(l.inp)) {
+                *o += row.iter().zip(&h).map(|(w, x)| w * x).sum::<f32>();
+            }
+            if i < last {
+                for v in &mut out {
+                    *v = match self.activation {
+                        Activation::Relu => v.max(0.0),
+                        Activation::Swish => *v / (1.0 + (-*v).exp()),
+                    };
+                }
+            }
+            h = out;
+        }
+        debug_assert_eq!(h.len(), self.layers[last].out);
+        h.iter().map(|v| v.tanh()).collect()
+    }
+}
+
+impl Policy for GaussianPolicy {
+    fn obs_dim(&self) -> usize {
+        self.obs_dim
+    }
+
+    fn act_dim(&self) -> usize {
+        self.act_dim
+    }
+
+    fn act_deterministic(&self, obs: &[f64]) -> Vec<Vec<f64>> {
+        obs.chunks_exact(self.obs_dim.max(1))
+            .map(|row| {
+                self.mean(row)
+                    .iter()
+                    .map(|&m| (m as f64).clamp(-1.0, 1.0))
+                    .collect()
+            })
+            .collect()
+    }
+
+    /// `a ~ N(mean, std²)`, clipped to [-1, 1]; `log_prob` is the Gaussian density of the
+    /// unclipped draw (the density the policy was trained with).
+    fn sample(&self, obs: &[f64], rng: &mut ChaCha8Rng) -> ActionSample {
+        let mean = self.mean(obs);
+        let mut action = Vec::with_capacity(self.act_dim);
+        let mut log_prob = 0f64;
+        for (&m, &ls) in mean.iter().zip(&self.log_std) {
+            let z: f64 = StandardNormal.sample(&mut *rng);
+            let a = m as f64 + (ls as f64).exp() * z;
+            log_prob += -0.5 * z * z - ls as f64 - 0.5 * (2.0 * std::f64::consts::PI).ln();
+            action.push(a.clamp(-1.0, 1.0));
+        }
+        ActionSample { action, log_prob }
+    }
+
+    fn describe(&self) -> String {
+        self.description.clone()
+    }
+}
+
+/// Loads the policy of a checkpoint written by `reg train` (`ckpt_*.safetensors`,
+/// `final.safetensors`). Errors name the file: missing, not a safetensors file, not a reg
+/// checkpoint, or tensors that do not fit the stored dims.
+pub fn load_policy(path: &Path) -> Result<Box<dyn Policy>, AlgoError> {
+    Ok(Box::new(checkpoint::load_gaussian_policy(path)?.1))
+}

@@ -1,0 +1,231 @@
+//! REG: one gradient step of Algorithm 1 (paper section 4.4, `algorithm.md`), in IQL's order:
+//!
+//! 1. value:  `L_V = mean(½ max(0, q − V(s))²) + α mean(V(s))`, `q = min(Q1', Q2')(s, a)`;
+//! 2. policy: WBC gradient `g_wbc` of `−mean(w log π(a|s))`, `w = min(max(0, q − V(s)), 100)`
+//!    with the updated V; PG gradient `g_pg` of `−mean((min(Q1',Q2')(s, ã) − b(s)) log π(ã|s))`,
+//!    `ã ~ π(·|s)`; OPG `g = g_wbc + λ (g_pg − c g_wbc)`, `c = <g_pg,g_wbc>/max(|g_wbc|²,1e-10)`;
+//! 3. critic: `L_Q = mean((Q1 − y)² + (Q2 − y)²)`, `y = r + γ (1 − done) V(s')`;
+//! 4. Polyak: `Q' ← τ Q + (1 − τ) Q'`.
+//!
+//! The critic step and Polyak averaging are shared with IQL.
+
+use super::batch::{standard_normal, Batch};
+use super::config::{PgBaseline, TrainConfig};
+use super::networks::{gaussian_log_prob, polyak, Networks};
+use super::{Optimizers, StepStats};
+use candle_core::{backprop::GradStore, Result, Tensor, Var};
+use rand_chacha::ChaCha8Rng;
+
+/// REG's value loss (eq. 10): `mean(½ max(0, q − v)²) + α mean(v)`; `q` is a constant.
+pub fn value_loss(q: &Tensor, v: &Tensor, alpha: f64) -> Result<Tensor> {
+    let gap = q.sub(v)?.relu()?;
+    (gap.sqr()? * 0.5)?.mean_all()? + (v.mean_all()? * alpha)?
+}
+
+/// WBC weights `min(max(0, q − v), max_weight)` (eq. 9, clipped), no gradient.
+pub fn wbc_weights(q: &Tensor, v: &Tensor, max_weight: f64) -> Result<Tensor> {
+    q.sub(v)?.relu()?.minimum(max_weight)?.detach().contiguous()
+}
+
+/// Bellman target `y = r + γ (1 − done) v_next`, no gradient.
+pub fn critic_target(rew: &Tensor, done: &Tensor, v_next: &Tensor, gamma: f64) -> Result<Tensor> {
+    let not_done = done.affine(-1.0, 1.0)?;
+    rew.add(&(not_done.mul(v_next)? * gamma)?)?
+        .detach()
+        .contiguous()
+}
+
+/// Double-Q critic loss (eq. 11): `mean((q1 − y)² + (q2 − y)²)`.
+pub fn critic_loss(q1: &Tensor, q2: &Tensor, y: &Tensor) -> Result<Tensor> {
+    q1.sub(y)?.sqr()?.add(&q2.sub(y)?.sqr()?)?.mean_all()
+}
+
+/// Steps 3 and 4, shared with IQL: one Adam step of both critics toward `y` built from
+/// `v_next`, then Polyak averaging of both targets. Returns the critic loss.
+pub fn critic_and_polyak(
+    nets: &Networks,
+    opt: &mut Optimizers,
+    config: &TrainConfig,
+    batch: &Batch,
+    v_next: &Tensor,
+) -> Result<f64> {
+    let y = critic_target(&batch.rew, &batch.done, v_next, config.gamma)?;
+    let (q1, q2) = nets.q(&batch.obs, &batch.act)?;
+    let loss = critic_loss(&q1, &q2, &y)?;
+    opt.critic.step(&loss.backward()?)?;
+    polyak(&nets.q1, &nets.q1_target, config.tau)?;
+    polyak(&nets.q2, &nets.q2_target, config.tau)?;
+    scalar(&loss)
+}
+
+/// What OPG measured about the two gradients.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct OpgStats {
+    /// `||g_wbc||`.
+    pub g_wbc_norm: f64,
+    /// `||g_pg||`.
+    pub g_pg_norm: f64,
+    /// `cos(g_wbc, g_pg)` (0 when either is zero).
+    pub cos: f64,
+}
+
+/// OPG (eq. 12) on flattened gradients: `g_wbc + λ (g_pg − c g_wbc)` with
+/// `c = <g_pg, g_wbc> / max(<g_wbc, g_wbc>, 1e-10)`. Dot products in f64.
+pub fn opg_combine(g_wbc: &[f32], g_pg: &[f32], lambda: f64) -> (Vec<f32>, OpgStats) {
+    let dot =
+        |a: &[f32], b: &[f32]| -> f64 { a.iter().zip(b).map(|(&x, &y)| x as f64 * y as f64).sum() };
+    let ww = dot(g_wbc, g_wbc);
+    let pp = dot(g_pg, g_pg);
+    let pw = dot(g_pg, g_wbc);
+    let c = pw / ww.max(1e-10);
+    let g = g_wbc
+        .iter()
+        .zip(g_pg)
+        .map(|(&w, &p)| (w as f64 + lambda * (p as f64 - c * w as f64)) as f32)
+        .collect();
+    let norms = ww.sqrt() * pp.sqrt();
+    let stats = OpgStats {
+        g_wbc_norm: ww.sqrt(),
+        g_pg_norm: pp.sqrt(),
+        cos: if norms > 0.0 { pw / norms } else { 0.0 },
+    };
+    (g, stats)
+}
+
+/// The gradients of `vars` concatenated in order into one vector (zeros for a parameter
+/// the loss does not reach).
+pub fn flatten_grads(grads: &GradStore, vars: &[(String, Var)]) -> Result<Vec<f32>> {
+    let mut flat = Vec::new();
+    for (_, var) in vars {
+        match grads.get(var.as_tensor()) {
+            Some(g) => flat.extend(g.flatten_all()?.to_vec1::<f32>()?),
+            None => flat.extend(std::iter::repeat_n(0f32, var.elem_count())),
+        }
+    }
+    Ok(flat)
+}
+
+/// Writes the flat gradient `flat` back into `grads`, parameter by parameter.
+pub fn unflatten_grads(flat: &[f32], vars: &[(String, Var)], grads: &mut GradStore) -> Result<()> {
+    let mut offset = 0;
+    for (_, var) in vars {
+        let n = var.elem_count();
+        let g = Tensor::from_slice(&flat[offset..offset + n], var.shape(), var.device())?;
+        grads.insert(var.as_tensor(), g);
+        offset += n;
+    }
+    Ok(())
+}
+
+/// `||g||` over the gradients of `vars`.
+pub fn grad_norm(grads: &GradStore, vars: &[(String, Var)]) -> Result<f64> {
+    let mut sq = 0f64;
+    for (_, var) in vars {
+        if let Some(g) = grads.get(var.as_tensor()) {
+            sq += g.sqr()?.sum_all()?.to_scalar::<f32>()? as f64;
+        }
+    }
+    Ok(sq.sqrt())
+}
+
+pub(crate) fn scalar(t: &Tensor) -> Result<f64> {
+    Ok(t.to_scalar::<f32>()? as f64)
+}
+
+/// One full REG step on `batch` (`step` is the 0-based index of this update; it sets the
+/// policy's cosine learning rate). `rng` draws the policy samples `ã`.
+pub fn update(
+    nets: &Networks,
+    opt: &mut Optimizers,
+    config: &TrainConfig,
+    batch: &Batch,
+    rng: &mut ChaCha8Rng,
+    step: usize,
+) -> Result<StepStats> {
+    let b = batch.obs.dim(0)?;
+    // The policy's forward pass and, when λ > 0, its sample ã ~ N(mean, std) (drawn without
+    // gradient; clipped to [-1, 1] for the critic only). Neither the policy nor the target
+    // critics change before step 2 (resp. 4), so both target queries share one pass.
+    let (mean, log_std) = nets.actor.forward(&batch.obs)?;
+    let sample = if config.lambda == 0.0 {
+        None
+    } else {
+        let noise = standard_normal(b, mean.dim(1)?, rng, mean.device())?;
+        Some(
+            mean.detach()
+                .add(&noise.broadcast_mul(&log_std.exp()?.detach())?)?,
+        )
+    };
+    let (q, q_pi) = match &sample {
+        None => (nets.q_target_min(&batch.obs, &batch.act)?, None),
+        Some(a) => {
+            let obs2 = Tensor::cat(&[&batch.obs, &batch.obs], 0)?;
+            let act2 = Tensor::cat(&[&batch.act, &a.clamp(-1.0, 1.0)?], 0)?;
+            let both = nets.q_target_min(&obs2, &act2)?;
+            (both.narrow(0, 0, b)?, Some(both.narrow(0, b, b)?))
+        }
+    };
+
+    // 1. Value: q = min(Q1', Q2')(s, a).
+    let v = nets.v(&batch.obs)?;
+    let l_v = value_loss(&q, &v, config.alpha)?;
+    opt.value.step(&l_v.backward()?)?;
+
+    // V(s) for the weights and V(s') for the critic target, with the updated V, in one pass.
+    let v_both = nets
+        .v(&Tensor::cat(&[&batch.obs, &batch.next_obs], 0)?)?
+        .detach();
+    let v_new = v_both.narrow(0, 0, b)?;
+    let v_next = v_both.narrow(0, b, b)?;
+
+    // 2. Policy: WBC, plus the orthogonal part of the policy gradient when λ > 0.
+    let w = wbc_weights(&q, &v_new, config.max_weight)?;
+    let pos_weight_frac = scalar(&w.gt(0.0)?.to_dtype(candle_core::DType::F32)?.mean_all()?)?;
+    let logp = gaussian_log_prob(&mean, &log_std, &batch.act)?;
+    let l_wbc = w.mul(&logp)?.mean_all()?.neg()?;
+    let mut grads = l_wbc.backward()?;
+    let actor_vars = nets.actor.named_vars();
+    let (g_wbc_norm, g_pg_norm, cos, pg_loss) = match (sample, q_pi) {
+        // λ = 0: plain WBC, no policy-gradient work at all.
+        (None, _) | (_, None) => (grad_norm(&grads, &actor_vars)?, None, None, None),
+        (Some(sample), Some(q_pi)) => {
+            let adv = match config.pg_baseline {
+                PgBaseline::Value => q_pi.sub(&v_new)?,
+                PgBaseline::None => q_pi,
+            };
+            let logp_pi = gaussian_log_prob(&mean, &log_std, &sample)?;
+            let l_pg = adv.mul(&logp_pi)?.mean_all()?.neg()?;
+            let grads_pg = l_pg.backward()?;
+            let g_wbc = flatten_grads(&grads, &actor_vars)?;
+            let g_pg = flatten_grads(&grads_pg, &actor_vars)?;
+            let (g, stats) = opg_combine(&g_wbc, &g_pg, config.lambda);
+            unflatten_grads(&g, &actor_vars, &mut grads)?;
+            (
+                stats.g_wbc_norm,
+                Some(stats.g_pg_norm),
+                Some(stats.cos),
+                Some(scalar(&l_pg)?),
+            )
+        }
+    };
+    let lr_policy = config.policy_lr_at(step);
+    opt.actor.lr = lr_policy;
+    opt.actor.step(&grads)?;
+
+    // 3-4. Critic toward r + γ(1 − done)V(s'), then Polyak.
+    let critic_loss = critic_and_polyak(nets, opt, config, batch, &v_next)?;
+
+    Ok(StepStats {
+        value_loss: Some(scalar(&l_v)?),
+        policy_loss: scalar(&l_wbc)?,
+        critic_loss: Some(critic_loss),
+        pg_loss,
+        g_wbc_norm: Some(g_wbc_norm),
+        g_pg_norm,
+        cos_wbc_pg: cos,
+        pos_weight_frac: Some(pos_weight_frac),
+        lr_policy,
+        lr_value: opt.value.lr,
+        lr_critic: opt.critic.lr,
+    })
+}

@@ -1,0 +1,101 @@
+//! `reg-eval`: evaluate a trained checkpoint in the native environment (deterministic
+//! actions, episodes in parallel), print per-episode returns and the normalized score.
+
+use anyhow::{bail, Context};
+use clap::Parser;
+use reg::eval::{evaluate_checkpoint, EvalOptions};
+use std::path::PathBuf;
+use std::process::ExitCode;
+
+#[derive(Parser)]
+#[command(
+    name = "reg-eval",
+    version,
+    about = "Evaluate a reg checkpoint in a native MuJoCo environment"
+)]
+struct Args {
+    /// Environment or D4RL dataset name (hopper, hopper-medium-v2, antmaze-umaze, ...).
+    #[arg(long)]
+    env: String,
+    /// Checkpoint written by `reg train` (ckpt_<step>.safetensors or final.safetensors).
+    #[arg(long)]
+    ckpt: PathBuf,
+    /// Episodes to run (in parallel on the available cores).
+    #[arg(long, default_value_t = 10)]
+    episodes: usize,
+    /// Episode i resets the env with seed `seed + i`.
+    #[arg(long, default_value_t = 0)]
+    seed: u64,
+    /// Print one JSON object instead of a table.
+    #[arg(long)]
+    json: bool,
+    /// A fixed goal `x,y` for AntMaze.
+    #[arg(long)]
+    goal: Option<String>,
+}
+
+fn parse_goal(s: &str) -> anyhow::Result<[f64; 2]> {
+    let parts: Vec<&str> = s.split(',').map(str::trim).collect();
+    if parts.len() != 2 {
+        bail!("--goal {s:?}: expected two numbers x,y");
+    }
+    let mut goal = [0.0; 2];
+    for (g, p) in goal.iter_mut().zip(&parts) {
+        *g = p
+            .parse::<f64>()
+            .ok()
+            .filter(|v| v.is_finite())
+            .with_context(|| format!("--goal {s:?}: {p:?} is not a finite number"))?;
+    }
+    Ok(goal)
+}
+
+fn run(args: Args) -> anyhow::Result<()> {
+    let goal = args.goal.as_deref().map(parse_goal).transpose()?;
+    let opts = EvalOptions {
+        episodes: args.episodes,
+        seed: args.seed,
+        goal,
+    };
+    let report = evaluate_checkpoint(&args.env, &args.ckpt, &opts)?;
+    if args.json {
+        let v = serde_json::json!({
+            "env": report.env,
+            "ckpt": args.ckpt.display().to_string(),
+            "episodes": report.episodes,
+            "return_mean": report.return_mean,
+            "return_std": report.return_std,
+            "score_mean": report.score_mean,
+            "score_std": report.score_std,
+        });
+        println!("{v}");
+        return Ok(());
+    }
+    println!(
+        "{:>8} {:>8} {:>12} {:>8}",
+        "episode", "seed", "return", "length"
+    );
+    for (i, e) in report.episodes.iter().enumerate() {
+        println!("{i:>8} {:>8} {:>12.3} {:>8}", e.seed, e.ret, e.length);
+    }
+    println!(
+        "return {:.3} ± {:.3} over {} episodes",
+        report.return_mean,
+        report.return_std,
+        report.episodes.len()
+    );
+    if let (Some(m), Some(s)) = (report.score_mean, report.score_std) {
+        println!("normalized score {m:.2} ± {s:.2}");
+    }
+    Ok(())
+}
+
+fn main() -> ExitCode {
+    match run(Args::parse()) {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("error: {e:#}");
+            ExitCode::FAILURE
+        }
+    }
+}

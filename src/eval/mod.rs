@@ -1,0 +1,268 @@
+//! Policy evaluation in the native environments (paper appendix C): deterministic actions,
+//! one env per episode, episodes in parallel on the available cores (rayon), episode `i`
+//! seeded with `seed + i`; per-episode return and length, D4RL normalized score mean ± std.
+//!
+//! `reg-eval` and the trainer's periodic evaluation both call [`evaluate`].
+
+use crate::envs::{self, Env, EnvError};
+use crate::policy::Policy;
+use rayon::prelude::*;
+use serde::Serialize;
+
+/// An evaluation error.
+#[derive(Debug, thiserror::Error)]
+pub enum EvalError {
+    /// The env could not be built or failed during a rollout.
+    #[error("env {env}: {source}")]
+    Env {
+        /// Env name.
+        env: String,
+        /// The failure.
+        source: EnvError,
+    },
+    /// The policy's action width is not the env's.
+    #[error("policy gives {policy} action entries, env {env} takes {env_dim}")]
+    ActDim {
+        /// Env name.
+        env: String,
+        /// The policy's width.
+        policy: usize,
+        /// The env's width.
+        env_dim: usize,
+    },
+    /// The policy reads observations of another width than the env's.
+    #[error("policy reads {policy}-dimensional observations, env {env} gives {env_dim}")]
+    ObsDim {
+        /// Env name.
+        env: String,
+        /// The policy's width.
+        policy: usize,
+        /// The env's width.
+        env_dim: usize,
+    },
+    /// Zero episodes requested.
+    #[error("at least one evaluation episode is needed")]
+    NoEpisodes,
+}
+
+/// How to evaluate.
+#[derive(Debug, Clone, PartialEq)]
+pub struct EvalOptions {
+    /// Episodes to run.
+    pub episodes: usize,
+    /// Episode `i` resets the env with seed `seed + i`.
+    pub seed: u64,
+    /// A fixed goal for goal-reaching envs (AntMaze `--goal x,y`).
+    pub goal: Option<[f64; 2]>,
+}
+
+/// One finished episode.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct Episode {
+    /// Its reset seed.
+    pub seed: u64,
+    /// Undiscounted return.
+    pub ret: f64,
+    /// Steps taken.
+    pub length: usize,
+    /// True if it ended by termination (not the time limit).
+    pub terminated: bool,
+    /// D4RL normalized score ×100 (None for envs without reference returns).
+    pub score: Option<f64>,
+}
+
+/// The outcome of an evaluation.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct EvalReport {
+    /// Env name.
+    pub env: String,
+    /// Every episode, in seed order.
+    pub episodes: Vec<Episode>,
+    /// Mean return.
+    pub return_mean: f64,
+    /// Standard deviation of the returns (population, as numpy's `std`).
+    pub return_std: f64,
+    /// Mean normalized score.
+    pub score_mean: Option<f64>,
+    /// Standard deviation of the normalized scores.
+    pub score_std: Option<f64>,
+}
+
+/// Mean and population standard deviation.
+pub fn mean_std(values: &[f64]) -> (f64, f64) {
+    let n = values.len().max(1) as f64;
+    let mean = values.iter().sum::<f64>() / n;
+    let var = values.iter().map(|v| (v - mean).powi(2)).sum::<f64>() / n;
+    (mean, var.sqrt())
+}
+
+/// Evaluates `policy` on the env `env` (a registry name).
+pub fn evaluate(
+    env: &str,
+    policy: &dyn Policy,
+    opts: &EvalOptions,
+) -> Result<EvalReport, EvalError> {
+    let make = || envs::make(env);
+    evaluate_with(env, &make, policy, opts)
+}
+
+/// Evaluates `policy` on envs built by `make_env` (named `env` in the report; the normalized
+/// score is looked up under that name).
+pub fn evaluate_with(
+    env: &str,
+    make_env: &(dyn Fn() -> Result<Box<dyn Env>, EnvError> + Sync),
+    policy: &dyn Policy,
+    opts: &EvalOptions,
+) -> Result<EvalReport, EvalError> {
+    if opts.episodes == 0 {
+        return Err(EvalError::NoEpisodes);
+    }
+    let env_err = |source| EvalError::Env {
+        env: env.to_string(),
+        source,
+    };
+    // Fail early, on this thread, for an unknown env or a width mismatch.
+    let probe = make_env().map_err(env_err)?;
+    if probe.obs_dim() != policy.obs_dim() {
+        return Err(EvalError::ObsDim {
+            env: env.to_string(),
+            policy: policy.obs_dim(),
+            env_dim: probe.obs_dim(),
+        });
+    }
+    if probe.act_dim() != policy.act_dim() {
+        return Err(EvalError::ActDim {
+            env: env.to_string(),
+            policy: policy.act_dim(),
+            env_dim: probe.act_dim(),
+        });
+    }
+    drop(probe);
+    let episodes = (0..opts.episodes as u64)
+        .into_par_iter()
+        .map(|i| {
+            let seed = opts.seed + i;
+            let mut e = make_env().map_err(env_err)?;
+            if let Some(goal) = opts.goal {
+                e.set_fixed_goal(goal).map_err(env_err)?;
+            }
+            let (ret, length, terminated) = rollout(e.as_mut(), policy, seed).map_err(env_err)?;
+            let score = envs::score::normalized_score(env, ret).ok();
+            Ok(Episode {
+                seed,
+                ret,
+                length,
+                terminated,
+                score,
+            })
+        })
+        .collect::<Result<Vec<_>, EvalError>>()?;
+    let returns: Vec<f64> = episodes.iter().map(|e| e.ret).collect();
+    let (return_mean, return_std) = mean_std(&returns);
+    let scores: Option<Vec<f64>> = episodes.iter().map(|e| e.score).collect();
+    let (score_mean, score_std) = match scores {
+        Some(s) => {
+            let (m, sd) = mean_std(&s);
+            (Some(m), Some(sd))
+        }
+        None => (None, None),
+    };
+    Ok(EvalReport {
+        env: env.to_string(),
+        episodes,
+        return_mean,
+        return_std,
+        score_mean,
+        score_std,
+    })
+}
+
+/// One episode with deterministic actions: `(return, length, terminated)`.
+pub fn rollout(
+    env: &mut dyn Env,
+    policy: &dyn Policy,
+    seed: u64,
+) -> Result<(f64, usize, bool), EnvError> {
+    let mut obs = env.reset(Some(seed))?;
+    let mut ret = 0.0;
+    let mut length = 0;
+    loop {
+        let action = policy
+            .act_deterministic(&obs)
+            .into_iter()
+            .next()
+            .unwrap_or_default();
+        let step = env.step(&action)?;
+        ret += step.reward;
+        length += 1;
+        if step.terminated || step.truncated {
+            return Ok((ret, length, step.terminated));
+        }
+        obs = step.obs;
+    }
+}
+
+/// Why a checkpoint could not be evaluated.
+#[derive(Debug, thiserror::Error)]
+pub enum CheckpointEvalError {
+    /// The checkpoint is missing, unreadable or malformed (the message names the file).
+    #[error(transparent)]
+    Checkpoint(#[from] crate::algo::AlgoError),
+    /// The env name does not resolve.
+    #[error(transparent)]
+    Env(#[from] EnvError),
+    /// The checkpoint was trained for another env or other dims.
+    #[error("checkpoint {path}: {message}")]
+    Mismatch {
+        /// The checkpoint.
+        path: std::path::PathBuf,
+        /// What does not fit.
+        message: String,
+    },
+    /// The rollouts failed.
+    #[error(transparent)]
+    Eval(#[from] EvalError),
+}
+
+/// The canonical env name of a user-given env or dataset name (`hopper-medium-v2` → `hopper`).
+pub fn canonical_env(name: &str) -> Result<String, EnvError> {
+    let n = envs::registry::normalize_name(name);
+    if n == "pointmass" {
+        return Ok(n);
+    }
+    Ok(envs::registry::resolve(name)?.name().to_string())
+}
+
+/// Loads the policy in `ckpt`, checks that it was trained for `env` (same canonical env up to
+/// AntMaze's goal schedule, same observation and action widths), and evaluates it there.
+pub fn evaluate_checkpoint(
+    env: &str,
+    ckpt: &std::path::Path,
+    opts: &EvalOptions,
+) -> Result<EvalReport, CheckpointEvalError> {
+    let canonical = canonical_env(env)?;
+    let (info, policy) = crate::algo::checkpoint::load_gaussian_policy(ckpt)?;
+    let family = |s: &str| s.strip_suffix("-v0").unwrap_or(s).to_string();
+    let mismatch = |message: String| CheckpointEvalError::Mismatch {
+        path: ckpt.to_path_buf(),
+        message,
+    };
+    if family(&canonical) != family(&info.env) {
+        return Err(mismatch(format!(
+            "trained on env {} (dataset {}), cannot be evaluated on {canonical}",
+            info.env, info.dataset
+        )));
+    }
+    let probe = envs::make(env)?;
+    if (probe.obs_dim(), probe.act_dim()) != (info.obs_dim, info.act_dim) {
+        return Err(mismatch(format!(
+            "policy takes {}-wide observations and gives {}-wide actions, env {canonical} has {} and {}",
+            info.obs_dim,
+            info.act_dim,
+            probe.obs_dim(),
+            probe.act_dim()
+        )));
+    }
+    drop(probe);
+    Ok(evaluate(env, &policy, opts)?)
+}

@@ -1,0 +1,709 @@
+//! Learning curves of training runs.
+//!
+//! A run folder holds `config.json` (the resolved training configuration: at least `algo`,
+//! `seed`, `dataset` and/or `env`, `alpha`, `lambda`; other keys are ignored) and `log.jsonl`,
+//! one JSON object per line:
+//! - `{"kind":"train","step",...,"cos_wbc_pg","g_wbc_norm","g_pg_norm",...}`: losses and the
+//!   OPG diagnostics;
+//! - `{"kind":"eval","step","score_mean","score_std",...,"scores":[...]}`: an evaluation.
+//!
+//! Lines of other kinds and keys not read here are ignored; missing numbers may be `null`.
+//! [`group_runs`] groups runs by task and algorithm (REG with λ = 0 is its own group,
+//! `reg (λ=0)`), [`score_curve`] and [`train_curve`] average over the runs (seeds) of a group,
+//! and [`draw_learning_curves`] draws normalized score vs steps (mean ± std band over seeds)
+//! beside the OPG diagnostics.
+
+use super::{
+    draw_err, ensure_font, ensure_parent, format_step, padded_range, series_color, PlotError,
+    Result, FONT_FAMILY,
+};
+use plotters::coord::combinators::IntoLogRange;
+use plotters::prelude::*;
+use serde_json::Value;
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+
+/// One `"kind":"train"` line of `log.jsonl`.
+#[derive(Debug, Clone, PartialEq)]
+pub struct TrainRecord {
+    /// Gradient step.
+    pub step: u64,
+    /// Value loss.
+    pub value_loss: Option<f64>,
+    /// Policy loss.
+    pub policy_loss: Option<f64>,
+    /// Critic loss.
+    pub critic_loss: Option<f64>,
+    /// ‖g_wbc‖ (REG).
+    pub g_wbc_norm: Option<f64>,
+    /// ‖g_pg‖ (REG).
+    pub g_pg_norm: Option<f64>,
+    /// cos(g_wbc, g_pg) (REG).
+    pub cos_wbc_pg: Option<f64>,
+    /// Fraction of the batch with a positive WBC weight.
+    pub pos_weight_frac: Option<f64>,
+    /// Policy learning rate.
+    pub lr_policy: Option<f64>,
+    /// Value learning rate.
+    pub lr_value: Option<f64>,
+    /// Critic learning rate.
+    pub lr_critic: Option<f64>,
+    /// Training speed.
+    pub steps_per_s: Option<f64>,
+}
+
+/// One `"kind":"eval"` line of `log.jsonl`.
+#[derive(Debug, Clone, PartialEq)]
+pub struct EvalRecord {
+    /// Gradient step at which the policy was evaluated.
+    pub step: u64,
+    /// Mean D4RL normalized score over the episodes.
+    pub score_mean: f64,
+    /// Its standard deviation over the episodes.
+    pub score_std: Option<f64>,
+    /// Mean undiscounted return.
+    pub return_mean: Option<f64>,
+    /// Its standard deviation.
+    pub return_std: Option<f64>,
+    /// Number of episodes.
+    pub episodes: Option<u64>,
+    /// Per-episode normalized scores.
+    pub scores: Vec<f64>,
+}
+
+/// What `config.json` says about a run (the keys the figures need).
+#[derive(Debug, Clone, PartialEq)]
+pub struct RunInfo {
+    /// Algorithm name (`reg`, `iql`, `bc`, ...).
+    pub algo: String,
+    /// Training seed.
+    pub seed: Option<u64>,
+    /// Dataset name.
+    pub dataset: Option<String>,
+    /// Evaluation env name.
+    pub env: Option<String>,
+    /// REG α.
+    pub alpha: Option<f64>,
+    /// REG OPG λ.
+    pub lambda: Option<f64>,
+}
+
+impl RunInfo {
+    /// The task a run belongs to: its dataset, else its env, else `?`.
+    pub fn task(&self) -> &str {
+        self.dataset
+            .as_deref()
+            .or(self.env.as_deref())
+            .unwrap_or("?")
+    }
+
+    /// True for REG with λ = 0 (plain WBC, no orthogonal policy gradient).
+    pub fn is_reg_without_opg(&self) -> bool {
+        self.algo.eq_ignore_ascii_case("reg") && self.lambda == Some(0.0)
+    }
+}
+
+/// A training run read from its folder.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Run {
+    /// The run folder.
+    pub dir: PathBuf,
+    /// Its configuration.
+    pub info: RunInfo,
+    /// Train lines, in file order.
+    pub train: Vec<TrainRecord>,
+    /// Eval lines, in file order.
+    pub eval: Vec<EvalRecord>,
+}
+
+/// Reads `dir/config.json` and `dir/log.jsonl`.
+pub fn read_run(dir: &Path) -> Result<Run> {
+    let read = |name: &str| -> Result<(PathBuf, String)> {
+        let path = dir.join(name);
+        let text = std::fs::read_to_string(&path).map_err(|source| PlotError::Io {
+            path: path.clone(),
+            source,
+        })?;
+        Ok((path, text))
+    };
+    let (config_path, config_text) = read("config.json")?;
+    let info = parse_config(&config_path, &config_text)?;
+    let (log_path, log_text) = read("log.jsonl")?;
+    let (train, eval) = parse_log(&log_path, &log_text)?;
+    Ok(Run {
+        dir: dir.to_path_buf(),
+        info,
+        train,
+        eval,
+    })
+}
+
+/// Parses the text of a `config.json` (`path` is only used in errors).
+pub fn parse_config(path: &Path, text: &str) -> Result<RunInfo> {
+    let bad = |msg: String| PlotError::Parse {
+        path: path.to_path_buf(),
+        line: 0,
+        msg,
+    };
+    let value: Value = serde_json::from_str(text).map_err(|e| PlotError::Parse {
+        path: path.to_path_buf(),
+        line: e.line(),
+        msg: format!("not valid JSON: {e}"),
+    })?;
+    let obj = value
+        .as_object()
+        .ok_or_else(|| bad("expected a JSON object".into()))?;
+    let string = |key: &str| -> Result<Option<String>> {
+        match obj.get(key) {
+            None | Some(Value::Null) => Ok(None),
+            Some(Value::String(s)) => Ok(Some(s.clone())),
+            Some(other) => Err(bad(format!("key `{key}`: expected a string, got {other}"))),
+        }
+    };
+    let number = |key: &str| -> Result<Option<f64>> {
+        match obj.get(key) {
+            None | Some(Value::Null) => Ok(None),
+            Some(Value::Number(n)) => Ok(n.as_f64()),
+            Some(other) => Err(bad(format!("key `{key}`: expected a number, got {other}"))),
+        }
+    };
+    let algo =
+        string("algo")?.ok_or_else(|| bad("missing key `algo` (expected e.g. \"reg\")".into()))?;
+    let seed = match obj.get("seed") {
+        None | Some(Value::Null) => None,
+        Some(v) => Some(
+            v.as_u64()
+                .ok_or_else(|| bad(format!("key `seed`: expected an unsigned integer, got {v}")))?,
+        ),
+    };
+    Ok(RunInfo {
+        algo,
+        seed,
+        dataset: string("dataset")?,
+        env: string("env")?,
+        alpha: number("alpha")?,
+        lambda: number("lambda")?,
+    })
+}
+
+/// Parses the text of a `log.jsonl` (`path` is only used in errors) into its train and eval lines.
+pub fn parse_log(path: &Path, text: &str) -> Result<(Vec<TrainRecord>, Vec<EvalRecord>)> {
+    let mut train = Vec::new();
+    let mut eval = Vec::new();
+    for (i, line) in text.lines().enumerate() {
+        let bad = |msg: String| PlotError::Parse {
+            path: path.to_path_buf(),
+            line: i + 1,
+            msg,
+        };
+        if line.trim().is_empty() {
+            continue;
+        }
+        let value: Value =
+            serde_json::from_str(line).map_err(|e| bad(format!("not valid JSON: {e}")))?;
+        let kind = match value.get("kind") {
+            Some(Value::String(k)) => k.clone(),
+            Some(other) => return Err(bad(format!("key `kind`: expected a string, got {other}"))),
+            None => {
+                return Err(bad(
+                    "missing key `kind` (expected \"train\" or \"eval\")".into()
+                ))
+            }
+        };
+        let fields = Fields {
+            obj: value
+                .as_object()
+                .ok_or_else(|| bad("expected a JSON object".into()))?,
+        };
+        let err = |e: String| bad(format!("{kind} line: {e}"));
+        match kind.as_str() {
+            "train" => train.push(TrainRecord {
+                step: fields.step().map_err(err)?,
+                value_loss: fields.opt("value_loss").map_err(err)?,
+                policy_loss: fields.opt("policy_loss").map_err(err)?,
+                critic_loss: fields.opt("critic_loss").map_err(err)?,
+                g_wbc_norm: fields.opt("g_wbc_norm").map_err(err)?,
+                g_pg_norm: fields.opt("g_pg_norm").map_err(err)?,
+                cos_wbc_pg: fields.opt("cos_wbc_pg").map_err(err)?,
+                pos_weight_frac: fields.opt("pos_weight_frac").map_err(err)?,
+                lr_policy: fields.opt("lr_policy").map_err(err)?,
+                lr_value: fields.opt("lr_value").map_err(err)?,
+                lr_critic: fields.opt("lr_critic").map_err(err)?,
+                steps_per_s: fields.opt("steps_per_s").map_err(err)?,
+            }),
+            "eval" => eval.push(EvalRecord {
+                step: fields.step().map_err(err)?,
+                score_mean: fields
+                    .opt("score_mean")
+                    .and_then(|v| {
+                        v.ok_or_else(|| "missing key `score_mean` (expected a number)".to_string())
+                    })
+                    .map_err(err)?,
+                score_std: fields.opt("score_std").map_err(err)?,
+                return_mean: fields.opt("return_mean").map_err(err)?,
+                return_std: fields.opt("return_std").map_err(err)?,
+                episodes: fields.opt("episodes").map_err(err)?.map(|v| v as u64),
+                scores: fields.scores().map_err(err)?,
+            }),
+            _ => {} // other kinds (e.g. a future "info" line) are not plotted
+        }
+    }
+    Ok((train, eval))
+}
+
+/// Typed access to the keys of one log line, with messages naming the key.
+struct Fields<'a> {
+    obj: &'a serde_json::Map<String, Value>,
+}
+
+impl Fields<'_> {
+    fn step(&self) -> std::result::Result<u64, String> {
+        match self.obj.get("step") {
+            Some(v) => v
+                .as_u64()
+                .ok_or_else(|| format!("key `step`: expected an unsigned integer, got {v}")),
+            None => Err("missing key `step` (expected an unsigned integer)".into()),
+        }
+    }
+
+    /// A number, or `None` when the key is missing or `null` (how JSON writes NaN).
+    fn opt(&self, key: &str) -> std::result::Result<Option<f64>, String> {
+        match self.obj.get(key) {
+            None | Some(Value::Null) => Ok(None),
+            Some(Value::Number(n)) => Ok(n.as_f64()),
+            Some(other) => Err(format!("key `{key}`: expected a number, got {other}")),
+        }
+    }
+
+    fn scores(&self) -> std::result::Result<Vec<f64>, String> {
+        match self.obj.get("scores") {
+            None | Some(Value::Null) => Ok(Vec::new()),
+            Some(Value::Array(a)) => a
+                .iter()
+                .map(|v| match v {
+                    Value::Number(n) => n
+                        .as_f64()
+                        .ok_or_else(|| format!("key `scores`: bad number {n}")),
+                    Value::Null => Ok(f64::NAN),
+                    other => Err(format!("key `scores`: expected numbers, got {other}")),
+                })
+                .collect(),
+            Some(other) => Err(format!(
+                "key `scores`: expected an array of numbers, got {other}"
+            )),
+        }
+    }
+}
+
+/// Runs that are averaged into one curve.
+#[derive(Debug, Clone, PartialEq)]
+pub struct RunGroup {
+    /// Legend label, e.g. `reg`, `reg (λ=0)`, `iql`, prefixed by the task when several tasks are plotted.
+    pub label: String,
+    /// The task (dataset or env).
+    pub task: String,
+    /// Indices into the runs given to [`group_runs`], in input order.
+    pub runs: Vec<usize>,
+}
+
+/// Groups runs by task and algorithm. REG runs are further split by (α, λ): λ = 0 is labelled
+/// `reg (λ=0)`; when a task has several REG settings with λ ≠ 0, their labels carry α and λ.
+/// Groups come in order of first appearance.
+pub fn group_runs(runs: &[Run]) -> Vec<RunGroup> {
+    // Key: (task, algo, α, λ); α/λ only distinguish REG runs.
+    type Key = (String, String, Option<u64>, Option<u64>);
+    let key_of = |info: &RunInfo| -> Key {
+        let algo = info.algo.to_lowercase();
+        let is_reg = algo == "reg";
+        let bits = |v: Option<f64>| if is_reg { v.map(f64::to_bits) } else { None };
+        (
+            info.task().to_string(),
+            algo,
+            bits(info.alpha),
+            bits(info.lambda),
+        )
+    };
+    let mut keys: Vec<Key> = Vec::new();
+    let mut members: Vec<Vec<usize>> = Vec::new();
+    for (i, run) in runs.iter().enumerate() {
+        let key = key_of(&run.info);
+        match keys.iter().position(|k| *k == key) {
+            Some(g) => members[g].push(i),
+            None => {
+                keys.push(key);
+                members.push(vec![i]);
+            }
+        }
+    }
+    let several_tasks = keys.iter().any(|k| k.0 != keys[0].0);
+    keys.iter()
+        .zip(members)
+        .map(|(key, runs_of)| {
+            let (task, algo, _, _) = key;
+            let info = &runs[runs_of[0]].info;
+            let mut label = algo.clone();
+            if info.is_reg_without_opg() {
+                label.push_str(" (λ=0)");
+            } else if algo == "reg" {
+                let opg_settings = keys
+                    .iter()
+                    .filter(|k| k.0 == *task && k.1 == "reg" && k.3 != Some(0f64.to_bits()))
+                    .count();
+                if opg_settings > 1 {
+                    let fmt = |v: Option<f64>| v.map_or("?".to_string(), |v| format!("{v}"));
+                    label.push_str(&format!(" (α={}, λ={})", fmt(info.alpha), fmt(info.lambda)));
+                }
+            }
+            if several_tasks {
+                label = format!("{task}: {label}");
+            }
+            RunGroup {
+                label,
+                task: task.clone(),
+                runs: runs_of,
+            }
+        })
+        .collect()
+}
+
+/// Mean and standard deviation over the runs of a group, at each step where any run has a value.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Curve {
+    /// Steps, increasing.
+    pub steps: Vec<u64>,
+    /// Mean over the runs with a value at that step.
+    pub mean: Vec<f64>,
+    /// Population standard deviation over those runs (0 for a single run).
+    pub std: Vec<f64>,
+    /// How many runs had a value at that step.
+    pub count: Vec<usize>,
+}
+
+impl Curve {
+    fn from_points(points: BTreeMap<u64, Vec<f64>>) -> Curve {
+        let mut c = Curve {
+            steps: Vec::new(),
+            mean: Vec::new(),
+            std: Vec::new(),
+            count: Vec::new(),
+        };
+        for (step, vals) in points {
+            let n = vals.len() as f64;
+            let mean = vals.iter().sum::<f64>() / n;
+            let var = vals.iter().map(|v| (v - mean).powi(2)).sum::<f64>() / n;
+            c.steps.push(step);
+            c.mean.push(mean);
+            c.std.push(var.sqrt());
+            c.count.push(vals.len());
+        }
+        c
+    }
+
+    /// True when the curve has no points.
+    pub fn is_empty(&self) -> bool {
+        self.steps.is_empty()
+    }
+}
+
+/// Normalized score (`score_mean` of each eval line) of `runs`, averaged over runs per step.
+/// A run that evaluated twice at one step counts with its last evaluation.
+pub fn score_curve(runs: &[&Run]) -> Curve {
+    let mut points: BTreeMap<u64, Vec<f64>> = BTreeMap::new();
+    for run in runs {
+        let mut last: BTreeMap<u64, f64> = BTreeMap::new();
+        for e in run.eval.iter().filter(|e| e.score_mean.is_finite()) {
+            last.insert(e.step, e.score_mean);
+        }
+        for (step, v) in last {
+            points.entry(step).or_default().push(v);
+        }
+    }
+    Curve::from_points(points)
+}
+
+/// A train-line quantity (`field`) of `runs`, averaged over runs per step; missing and
+/// non-finite values are left out.
+pub fn train_curve(runs: &[&Run], field: impl Fn(&TrainRecord) -> Option<f64>) -> Curve {
+    let mut points: BTreeMap<u64, Vec<f64>> = BTreeMap::new();
+    for run in runs {
+        let mut last: BTreeMap<u64, f64> = BTreeMap::new();
+        for t in &run.train {
+            if let Some(v) = field(t).filter(|v| v.is_finite()) {
+                last.insert(t.step, v);
+            }
+        }
+        for (step, v) in last {
+            points.entry(step).or_default().push(v);
+        }
+    }
+    Curve::from_points(points)
+}
+
+/// Default figure size of [`draw_learning_curves`].
+pub const DEFAULT_SIZE: (u32, u32) = (1400, 600);
+
+/// Draws normalized score vs steps (mean ± std over the seeds of each group, left) and the OPG
+/// diagnostics (cos(g_wbc, g_pg) and the two gradient norms vs step, right) into the PNG `out`.
+pub fn draw_learning_curves(runs: &[Run], out: &Path, (width, height): (u32, u32)) -> Result<()> {
+    if runs.is_empty() {
+        return Err(PlotError::Input("no runs to plot".into()));
+    }
+    let groups = group_runs(runs);
+    let members = |g: &RunGroup| -> Vec<&Run> { g.runs.iter().map(|&i| &runs[i]).collect() };
+    let scores: Vec<Curve> = groups.iter().map(|g| score_curve(&members(g))).collect();
+    let cos: Vec<Curve> = groups
+        .iter()
+        .map(|g| train_curve(&members(g), |t| t.cos_wbc_pg))
+        .collect();
+    let wbc: Vec<Curve> = groups
+        .iter()
+        .map(|g| train_curve(&members(g), |t| t.g_wbc_norm))
+        .collect();
+    let pg: Vec<Curve> = groups
+        .iter()
+        .map(|g| train_curve(&members(g), |t| t.g_pg_norm))
+        .collect();
+    if scores
+        .iter()
+        .chain(&cos)
+        .chain(&wbc)
+        .chain(&pg)
+        .all(Curve::is_empty)
+    {
+        let dirs: Vec<String> = runs.iter().map(|r| r.dir.display().to_string()).collect();
+        return Err(PlotError::Input(format!(
+            "no eval or train lines to plot in {}",
+            dirs.join(", ")
+        )));
+    }
+    ensure_font()?;
+    ensure_parent(out)?;
+    let err = draw_err(out);
+    let root = BitMapBackend::new(out, (width, height)).into_drawing_area();
+    root.fill(&WHITE).map_err(&err)?;
+    let (left, right) = root.split_horizontally(width * 11 / 20);
+    let (right_top, right_bottom) = right.split_vertically(height / 2);
+    let max_step = scores
+        .iter()
+        .chain(&cos)
+        .chain(&wbc)
+        .chain(&pg)
+        .filter_map(|c| c.steps.last())
+        .max()
+        .copied()
+        .unwrap_or(1)
+        .max(1) as f64;
+    let tasks: Vec<&str> = {
+        let mut t: Vec<&str> = groups.iter().map(|g| g.task.as_str()).collect();
+        t.dedup();
+        t
+    };
+
+    // Normalized score with a ±std band over seeds.
+    {
+        let (lo, hi) = padded_range(
+            scores
+                .iter()
+                .flat_map(|c| c.mean.iter().zip(&c.std).flat_map(|(m, s)| [m - s, m + s])),
+            0.05,
+        )
+        .unwrap_or((0.0, 100.0));
+        let mut chart = ChartBuilder::on(&left)
+            .caption(
+                format!("Normalized score: {}", tasks.join(", ")),
+                (FONT_FAMILY, 22),
+            )
+            .margin(12)
+            .x_label_area_size(40)
+            .y_label_area_size(56)
+            .build_cartesian_2d(0f64..max_step, lo..hi)
+            .map_err(&err)?;
+        chart
+            .configure_mesh()
+            .x_desc("gradient steps")
+            .y_desc("normalized score")
+            .light_line_style(WHITE)
+            .x_label_formatter(&|v| format_step(*v))
+            .label_style((FONT_FAMILY, 14))
+            .axis_desc_style((FONT_FAMILY, 16))
+            .draw()
+            .map_err(&err)?;
+        for (k, (g, c)) in groups.iter().zip(&scores).enumerate() {
+            if c.is_empty() {
+                continue;
+            }
+            let color = series_color(k);
+            let seeds = g.runs.len();
+            if seeds > 1 {
+                let upper = c
+                    .steps
+                    .iter()
+                    .zip(c.mean.iter().zip(&c.std))
+                    .map(|(&s, (m, d))| (s as f64, m + d));
+                let lower = c
+                    .steps
+                    .iter()
+                    .zip(c.mean.iter().zip(&c.std))
+                    .map(|(&s, (m, d))| (s as f64, m - d));
+                let band: Vec<(f64, f64)> = upper.chain(lower.rev()).collect();
+                chart
+                    .draw_series(std::iter::once(Polygon::new(band, color.mix(0.2).filled())))
+                    .map_err(&err)?;
+            }
+            let line: Vec<(f64, f64)> = c
+                .steps
+                .iter()
+                .zip(&c.mean)
+                .map(|(&s, &m)| (s as f64, m))
+                .collect();
+            chart
+                .draw_series(LineSeries::new(line.iter().copied(), color.stroke_width(2)))
+                .map_err(&err)?;
+            chart
+                .draw_series(line.iter().map(|&p| Circle::new(p, 3, color.filled())))
+                .map_err(&err)?
+                .label(format!(
+                    "{} ({} seed{})",
+                    g.label,
+                    seeds,
+                    if seeds == 1 { "" } else { "s" }
+                ))
+                .legend(move |(x, y)| {
+                    PathElement::new(vec![(x, y), (x + 18, y)], color.stroke_width(3))
+                });
+        }
+        chart
+            .configure_series_labels()
+            .position(SeriesLabelPosition::LowerRight)
+            .label_font((FONT_FAMILY, 15))
+            .background_style(WHITE.mix(0.85))
+            .border_style(BLACK.mix(0.4))
+            .draw()
+            .map_err(&err)?;
+    }
+
+    // cos(g_wbc, g_pg).
+    {
+        let mut chart = ChartBuilder::on(&right_top)
+            .caption("OPG: cos(g_wbc, g_pg)", (FONT_FAMILY, 18))
+            .margin(10)
+            .x_label_area_size(30)
+            .y_label_area_size(50)
+            .build_cartesian_2d(0f64..max_step, -1.05f64..1.05f64)
+            .map_err(&err)?;
+        chart
+            .configure_mesh()
+            .light_line_style(WHITE)
+            .x_label_formatter(&|v| format_step(*v))
+            .y_label_formatter(&|v| format!("{:.1}", if v.abs() < 1e-9 { 0.0 } else { *v }))
+            .label_style((FONT_FAMILY, 13))
+            .draw()
+            .map_err(&err)?;
+        chart
+            .draw_series(LineSeries::new(
+                [(0.0, 0.0), (max_step, 0.0)],
+                BLACK.mix(0.5).stroke_width(1),
+            ))
+            .map_err(&err)?;
+        let mut any = false;
+        for (k, (g, c)) in groups.iter().zip(&cos).enumerate() {
+            if c.is_empty() {
+                continue;
+            }
+            any = true;
+            let color = series_color(k);
+            chart
+                .draw_series(LineSeries::new(
+                    c.steps.iter().zip(&c.mean).map(|(&s, &m)| (s as f64, m)),
+                    color.stroke_width(2),
+                ))
+                .map_err(&err)?
+                .label(g.label.clone())
+                .legend(move |(x, y)| {
+                    PathElement::new(vec![(x, y), (x + 18, y)], color.stroke_width(2))
+                });
+        }
+        if any {
+            chart
+                .configure_series_labels()
+                .position(SeriesLabelPosition::LowerRight)
+                .label_font((FONT_FAMILY, 13))
+                .background_style(WHITE.mix(0.85))
+                .border_style(BLACK.mix(0.4))
+                .draw()
+                .map_err(&err)?;
+        }
+    }
+
+    // ‖g_wbc‖ (solid) and ‖g_pg‖ (dashed).
+    {
+        let values = || wbc.iter().chain(&pg).flat_map(|c| c.mean.iter().copied());
+        let caption = "OPG: |g_wbc| (solid), |g_pg| (dashed)";
+        // Log scale only when the norms are positive and span more than a decade or so.
+        let positive = values().all(|v| v > 0.0)
+            && values().next().is_some()
+            && values().fold(f64::NEG_INFINITY, f64::max)
+                > 20.0 * values().fold(f64::INFINITY, f64::min);
+        let series = |c: &Curve| -> Vec<(f64, f64)> {
+            c.steps
+                .iter()
+                .zip(&c.mean)
+                .map(|(&s, &m)| (s as f64, m))
+                .collect()
+        };
+        macro_rules! draw_norms {
+            ($chart:expr) => {{
+                let mut chart = $chart;
+                chart
+                    .configure_mesh()
+                    .light_line_style(WHITE)
+                    .x_desc("gradient steps")
+                    .x_label_formatter(&|v| format_step(*v))
+                    .label_style((FONT_FAMILY, 13))
+                    .draw()
+                    .map_err(&err)?;
+                for (k, (a, b)) in wbc.iter().zip(&pg).enumerate() {
+                    let color = series_color(k);
+                    chart
+                        .draw_series(LineSeries::new(series(a), color.stroke_width(2)))
+                        .map_err(&err)?;
+                    chart
+                        .draw_series(DashedLineSeries::new(
+                            series(b),
+                            6,
+                            4,
+                            color.stroke_width(2),
+                        ))
+                        .map_err(&err)?;
+                }
+            }};
+        }
+        if positive {
+            let lo = values().fold(f64::INFINITY, f64::min);
+            let hi = values().fold(f64::NEG_INFINITY, f64::max);
+            let (lo, hi) = if hi > lo * 1.01 {
+                (lo / 1.3, hi * 1.3)
+            } else {
+                (lo / 2.0, hi * 2.0)
+            };
+            draw_norms!(ChartBuilder::on(&right_bottom)
+                .caption(caption, (FONT_FAMILY, 18))
+                .margin(10)
+                .x_label_area_size(40)
+                .y_label_area_size(50)
+                .build_cartesian_2d(0f64..max_step, (lo..hi).log_scale())
+                .map_err(&err)?);
+        } else {
+            let (lo, hi) = padded_range(values(), 0.05).unwrap_or((0.0, 1.0));
+            draw_norms!(ChartBuilder::on(&right_bottom)
+                .caption(caption, (FONT_FAMILY, 18))
+                .margin(10)
+                .x_label_area_size(40)
+                .y_label_area_size(50)
+                .build_cartesian_2d(0f64..max_step, lo..hi)
+                .map_err(&err)?);
+        }
+    }
+    root.present().map_err(&err)?;
+    Ok(())
+}

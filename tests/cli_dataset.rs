@@ -1,0 +1,426 @@
+//! `reg dataset info|concat` and `reg collect` through the binary: good files print their
+//! statistics; every malformed file gives its own error, naming file, key and row, and a
+//! non-zero exit (never a panic).
+
+use hdf5::types::VarLenUnicode;
+use ndarray::{Array1, Array2};
+use std::path::{Path, PathBuf};
+use std::process::{Command, Output, Stdio};
+use std::sync::Mutex;
+
+/// libhdf5 opens files without close-on-exec and locks them with `flock`, so a `reg` child
+/// spawned while another test thread has an HDF5 file open inherits that lock and keeps it
+/// for its whole run. Spawning and in-process HDF5 writing therefore take turns.
+static HDF5_FDS: Mutex<()> = Mutex::new(());
+
+fn hdf5_guard() -> std::sync::MutexGuard<'static, ()> {
+    HDF5_FDS.lock().unwrap_or_else(|e| e.into_inner())
+}
+
+fn reg(args: &[&str]) -> Output {
+    let child = {
+        let _g = hdf5_guard();
+        Command::new(env!("CARGO_BIN_EXE_reg"))
+            .args(args)
+            .stdout(Stdio::piped())
+            .stderr(Stdio::piped())
+            .spawn()
+            .unwrap()
+    };
+    child.wait_with_output().unwrap()
+}
+
+fn fixture(name: &str) -> PathBuf {
+    PathBuf::from(env!("CARGO_MANIFEST_DIR"))
+        .join("tests/fixtures")
+        .join(name)
+}
+
+fn stderr(o: &Output) -> String {
+    String::from_utf8_lossy(&o.stderr).to_string()
+}
+
+/// Asserts `reg dataset info FILE` fails cleanly with every `needles` in its message.
+fn info_fails(file: &Path, needles: &[&str]) {
+    let o = reg(&["dataset", "info", file.to_str().unwrap()]);
+    let err = stderr(&o);
+    assert!(
+        !o.status.success(),
+        "expected failure for {}: {err}",
+        file.display()
+    );
+    assert_eq!(
+        o.status.code(),
+        Some(1),
+        "clean error exit, not a panic: {err}"
+    );
+    assert!(!err.contains("panicked"), "{err}");
+    assert!(
+        err.contains(&file.display().to_string()),
+        "message names the file: {err}"
+    );
+    for n in needles {
+        assert!(err.contains(n), "message should contain {n:?}: {err}");
+    }
+}
+
+/// A small valid hopper-shaped table that tests then break one way each.
+struct Table {
+    obs: Array2<f32>,
+    act: Array2<f32>,
+    rew: Array1<f32>,
+    term: Array1<bool>,
+}
+
+fn good(n: usize) -> Table {
+    Table {
+        obs: Array2::from_shape_fn((n, 11), |(i, j)| (i * 11 + j) as f32 / 100.0),
+        act: Array2::from_shape_fn((n, 3), |(i, j)| ((i + j) % 3) as f32 - 1.0),
+        rew: Array1::from_shape_fn(n, |i| i as f32),
+        term: Array1::from_shape_fn(n, |i| i % 10 == 9),
+    }
+}
+
+fn write(path: &Path, t: &Table, skip: &str) {
+    let _g = hdf5_guard();
+    let f = hdf5::File::create(path).unwrap();
+    if skip != "observations" {
+        f.new_dataset_builder()
+            .with_data(&t.obs)
+            .create("observations")
+            .unwrap();
+    }
+    if skip != "actions" {
+        f.new_dataset_builder()
+            .with_data(&t.act)
+            .create("actions")
+            .unwrap();
+    }
+    if skip != "rewards" {
+        f.new_dataset_builder()
+            .with_data(&t.rew)
+            .create("rewards")
+            .unwrap();
+    }
+    if skip != "terminals" {
+        f.new_dataset_builder()
+            .with_data(&t.term)
+            .create("terminals")
+            .unwrap();
+    }
+    // Close now (not at some later handle drop) so the `reg` child can lock the file.
+    f.close().unwrap();
+}
+
+#[test]
+fn info_prints_fixture_statistics_text_and_json() {
+    let file = fixture("hopper_medium-v2.hdf5");
+    let o = reg(&["dataset", "info", file.to_str().unwrap()]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let out = String::from_utf8_lossy(&o.stdout);
+    for line in [
+        "rows          300",
+        "transitions   298",
+        "episodes      3",
+        "env           hopper",
+        "normalized",
+    ] {
+        assert!(out.contains(line), "{line:?} missing in:\n{out}");
+    }
+    let o = reg(&[
+        "dataset",
+        "info",
+        file.to_str().unwrap(),
+        "--json",
+        "--preprocess",
+    ]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let v: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    assert_eq!(v["rows"], 300);
+    assert_eq!(v["transitions"], 298);
+    assert_eq!(v["episodes"], 3);
+    assert_eq!(v["timeouts"], 1);
+    assert_eq!(v["metadata"]["metadata/algorithm"], "SAC");
+    assert_eq!(v["preprocessing"]["kind"], "Locomotion");
+    let (lo, hi) = (
+        v["return_min"].as_f64().unwrap(),
+        v["return_max"].as_f64().unwrap(),
+    );
+    let scale = v["preprocessing"]["report"]["reward_scale"]
+        .as_f64()
+        .unwrap();
+    assert!((scale - 1000.0 / (hi - lo)).abs() < 1e-9);
+}
+
+#[test]
+fn info_reads_uint8_flags_and_other_fixtures() {
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("hopper-random-v2.hdf5");
+    let t = good(30);
+    write(&path, &t, "terminals");
+    let g = hdf5_guard();
+    let f = hdf5::File::open_rw(&path).unwrap();
+    let u8_flags = Array1::from_shape_fn(30, |i| u8::from(i % 10 == 9));
+    f.new_dataset_builder()
+        .with_data(&u8_flags)
+        .create("terminals")
+        .unwrap();
+    f.close().unwrap();
+    drop(g);
+    let o = reg(&["dataset", "info", path.to_str().unwrap(), "--json"]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let v: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    assert_eq!(
+        (v["terminals"].as_u64(), v["episodes"].as_u64()),
+        (Some(3), Some(3))
+    );
+    for name in ["hopper_medium_replay-v2.hdf5", "antmaze_umaze-v2.hdf5"] {
+        let o = reg(&["dataset", "info", fixture(name).to_str().unwrap()]);
+        assert!(o.status.success(), "{name}: {}", stderr(&o));
+    }
+}
+
+#[test]
+fn missing_required_key() {
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("hopper-medium-v2.hdf5");
+    write(&path, &good(20), "terminals");
+    info_fails(&path, &["missing required key", "\"terminals\""]);
+}
+
+#[test]
+fn lengths_that_disagree() {
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("hopper-medium-v2.hdf5");
+    let mut t = good(20);
+    t.rew = Array1::zeros(19);
+    write(&path, &t, "");
+    info_fails(&path, &["\"rewards\"", "19 rows", "20"]);
+}
+
+#[test]
+fn observation_width_that_does_not_match_the_env() {
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("hopper-medium-v2.hdf5");
+    let mut t = good(20);
+    t.obs = Array2::zeros((20, 17));
+    write(&path, &t, "");
+    info_fails(&path, &["\"observations\"", "width 17", "hopper", "11"]);
+}
+
+#[test]
+fn env_from_metadata_when_the_name_says_nothing() {
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("mystery.hdf5");
+    let mut t = good(20);
+    t.obs = Array2::zeros((20, 17));
+    write(&path, &t, "");
+    let g = hdf5_guard();
+    let f = hdf5::File::open_rw(&path).unwrap();
+    let env: VarLenUnicode = "hopper".parse().unwrap();
+    f.new_dataset::<VarLenUnicode>()
+        .create("metadata/env")
+        .unwrap()
+        .write_scalar(&env)
+        .unwrap();
+    f.close().unwrap();
+    drop(g);
+    info_fails(&path, &["width 17", "hopper"]);
+}
+
+#[test]
+fn non_finite_value_names_its_row() {
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("hopper-medium-v2.hdf5");
+    let mut t = good(20);
+    t.obs[[7, 4]] = f32::NAN;
+    write(&path, &t, "");
+    info_fails(&path, &["\"observations\"", "row 7", "column 4", "NaN"]);
+}
+
+#[test]
+fn action_outside_unit_box_names_its_row() {
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("hopper-medium-v2.hdf5");
+    let mut t = good(20);
+    t.act[[12, 1]] = 1.5;
+    write(&path, &t, "");
+    info_fails(&path, &["\"actions\"", "row 12", "1.5", "[-1, 1]"]);
+    // Within the tolerance is fine.
+    t.act[[12, 1]] = 1.0 + 1e-5;
+    write(&path, &t, "");
+    assert!(reg(&["dataset", "info", path.to_str().unwrap()])
+        .status
+        .success());
+}
+
+#[test]
+fn text_file_is_not_hdf5() {
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("hopper-medium-v2.hdf5");
+    std::fs::write(&path, "<html>404 Not Found</html>\n").unwrap();
+    info_fails(&path, &["not an HDF5 file"]);
+    let empty = dir.path().join("empty.hdf5");
+    std::fs::write(&empty, "").unwrap();
+    info_fails(&empty, &["not an HDF5 file"]);
+    info_fails(&dir.path().join("absent.hdf5"), &["No such file"]);
+}
+
+#[test]
+fn truncated_copy_of_a_good_file() {
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("hopper_medium-v2.hdf5");
+    let bytes = std::fs::read(fixture("hopper_medium-v2.hdf5")).unwrap();
+    std::fs::write(&path, &bytes[..bytes.len() / 2]).unwrap();
+    info_fails(&path, &["truncated"]);
+}
+
+#[test]
+fn concat_stitches_medium_and_replay_fixtures() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("hopper-medium-expert-v2.hdf5");
+    let (a, b) = (
+        fixture("hopper_medium-v2.hdf5"),
+        fixture("hopper_medium_replay-v2.hdf5"),
+    );
+    let o = reg(&[
+        "dataset",
+        "concat",
+        a.to_str().unwrap(),
+        b.to_str().unwrap(),
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let o = reg(&["dataset", "info", out.to_str().unwrap(), "--json"]);
+    let v: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    // A's last episode end is the timeout at row 219: 220 rows of A, then B's 250.
+    assert_eq!(v["rows"], 470);
+    assert_eq!(v["terminals"], 2);
+    assert_eq!(v["timeouts"], 2);
+    assert_eq!(v["has_next_observations"], true);
+}
+
+#[test]
+fn collect_then_info() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("walker2d-random.hdf5");
+    let o = reg(&[
+        "collect",
+        "--env",
+        "walker2d",
+        "--steps",
+        "500",
+        "--seed",
+        "2",
+        "--noise",
+        "0.1",
+        "--out",
+        out.to_str().unwrap(),
+        "--quiet",
+    ]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    assert!(String::from_utf8_lossy(&o.stdout).contains("500 steps"));
+    let names: Vec<_> = std::fs::read_dir(dir.path())
+        .unwrap()
+        .map(|e| e.unwrap().file_name())
+        .collect();
+    assert_eq!(
+        names,
+        vec![std::ffi::OsString::from("walker2d-random.hdf5")],
+        "no .partial left"
+    );
+    let o = reg(&["dataset", "info", out.to_str().unwrap(), "--json"]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let v: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    assert_eq!(v["rows"], 500);
+    assert_eq!(v["env"], "walker2d");
+    assert_eq!(v["metadata"]["metadata/noise"], "0.1");
+
+    let o = reg(&[
+        "collect",
+        "--env",
+        "walker2d",
+        "--steps",
+        "5",
+        "--policy",
+        "nope.safetensors",
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    assert!(!o.status.success());
+    assert!(stderr(&o).contains("nope.safetensors"), "{}", stderr(&o));
+    let o = reg(&[
+        "collect",
+        "--env",
+        "hoper",
+        "--steps",
+        "5",
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    assert!(!o.status.success());
+    assert!(
+        stderr(&o).contains("hopper"),
+        "suggests the close name: {}",
+        stderr(&o)
+    );
+}
+
+#[test]
+fn collect_with_a_trained_checkpoint() {
+    let dir = tempfile::tempdir().unwrap();
+    let run = dir.path().join("run");
+    let fixture = fixture("hopper_medium-v2.hdf5");
+    let o = reg(&[
+        "train",
+        "--dataset",
+        fixture.to_str().unwrap(),
+        "--out",
+        run.to_str().unwrap(),
+        "--algo",
+        "bc",
+        "--steps",
+        "5",
+        "--batch",
+        "16",
+    ]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let ckpt = run.join("final.safetensors");
+    let out = dir.path().join("hopper-bc.hdf5");
+    let o = reg(&[
+        "collect",
+        "--env",
+        "hopper",
+        "--policy",
+        ckpt.to_str().unwrap(),
+        "--steps",
+        "200",
+        "--out",
+        out.to_str().unwrap(),
+        "--quiet",
+    ]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let o = reg(&["dataset", "info", out.to_str().unwrap(), "--json"]);
+    let v: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    assert_eq!(v["rows"], 200);
+    assert_eq!(v["metadata"]["metadata/algorithm"], "bc");
+    // A checkpoint for another env is refused with both widths named.
+    let o = reg(&[
+        "collect",
+        "--env",
+        "walker2d",
+        "--policy",
+        ckpt.to_str().unwrap(),
+        "--steps",
+        "5",
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    assert!(!o.status.success());
+    assert!(
+        stderr(&o).contains("11/3") && stderr(&o).contains("17/6"),
+        "{}",
+        stderr(&o)
+    );
+}

@@ -1,0 +1,138 @@
+//! `reg-eval` end to end: JSON output equal to the library's evaluation, and clear non-zero
+//! exits for missing, corrupt, mismatched checkpoints and unknown envs.
+
+mod train_support;
+
+use reg::algo::{checkpoint, train, Algo, Learner, StatsAccumulator, TrainConfig, TrainOptions};
+use reg::eval::{evaluate_checkpoint, EvalOptions};
+use std::path::Path;
+use std::process::{Command, Output};
+
+fn reg_eval(args: &[&str]) -> Output {
+    Command::new(env!("CARGO_BIN_EXE_reg-eval"))
+        .args(args)
+        .env("RAYON_NUM_THREADS", "2")
+        .output()
+        .unwrap()
+}
+
+fn stderr(o: &Output) -> String {
+    String::from_utf8_lossy(&o.stderr).into_owned()
+}
+
+fn trained_checkpoint(dir: &Path) -> std::path::PathBuf {
+    let data = train_support::pointmass_transitions(10, 11);
+    let mut c = TrainConfig::defaults(Algo::Reg, "pointmass", "pointmass-mix");
+    c.alpha = 0.2;
+    c.lambda = 0.3;
+    c.hidden = vec![16, 16];
+    c.batch_size = 32;
+    c.steps = 20;
+    c.eval_episodes = 0;
+    c.log_every = 10;
+    let opts = TrainOptions {
+        out: dir.to_path_buf(),
+        resume: false,
+        progress: false,
+    };
+    train(c, &data, &opts).unwrap();
+    dir.join("final.safetensors")
+}
+
+#[test]
+fn reg_eval_prints_the_library_evaluation() {
+    let dir = tempfile::tempdir().unwrap();
+    let ckpt = trained_checkpoint(dir.path());
+    let ck = ckpt.to_str().unwrap();
+    let out = reg_eval(&[
+        "--env",
+        "pointmass",
+        "--ckpt",
+        ck,
+        "--episodes",
+        "4",
+        "--seed",
+        "3",
+        "--json",
+    ]);
+    assert!(out.status.success(), "{}", stderr(&out));
+    let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    let opts = EvalOptions {
+        episodes: 4,
+        seed: 3,
+        goal: None,
+    };
+    let lib = evaluate_checkpoint("pointmass", &ckpt, &opts).unwrap();
+    assert_eq!(v["return_mean"].as_f64().unwrap(), lib.return_mean);
+    assert_eq!(v["episodes"].as_array().unwrap().len(), 4);
+    assert_eq!(v["episodes"][0]["seed"], 3);
+    assert_eq!(v["episodes"][3]["length"], 100);
+    // The table form works too.
+    let out = reg_eval(&["--env", "pointmass", "--ckpt", ck, "--episodes", "2"]);
+    assert!(out.status.success(), "{}", stderr(&out));
+    assert!(String::from_utf8_lossy(&out.stdout).contains("return"));
+}
+
+#[test]
+fn reg_eval_rejects_bad_checkpoints_with_the_file_name() {
+    let dir = tempfile::tempdir().unwrap();
+    let missing = dir.path().join("nope.safetensors");
+    let out = reg_eval(&["--env", "hopper", "--ckpt", missing.to_str().unwrap()]);
+    assert!(!out.status.success());
+    assert!(
+        stderr(&out).contains("nope.safetensors"),
+        "{}",
+        stderr(&out)
+    );
+
+    let garbage = dir.path().join("garbage.safetensors");
+    std::fs::write(&garbage, b"this is not a checkpoint at all").unwrap();
+    let out = reg_eval(&["--env", "hopper", "--ckpt", garbage.to_str().unwrap()]);
+    assert!(!out.status.success());
+    let e = stderr(&out);
+    assert!(
+        e.contains("garbage.safetensors") && e.contains("safetensors"),
+        "{e}"
+    );
+
+    // A real checkpoint cut short.
+    let good = trained_checkpoint(&dir.path().join("run"));
+    let bytes = std::fs::read(&good).unwrap();
+    let cut = dir.path().join("cut.safetensors");
+    std::fs::write(&cut, &bytes[..bytes.len() / 2]).unwrap();
+    let out = reg_eval(&["--env", "pointmass", "--ckpt", cut.to_str().unwrap()]);
+    assert!(!out.status.success());
+    assert!(stderr(&out).contains("cut.safetensors"), "{}", stderr(&out));
+    assert!(!stderr(&out).contains("panicked"), "{}", stderr(&out));
+
+    // Trained on pointmass, asked for hopper.
+    let out = reg_eval(&["--env", "hopper", "--ckpt", good.to_str().unwrap()]);
+    assert!(!out.status.success());
+    let e = stderr(&out);
+    assert!(
+        e.contains("final.safetensors") && e.contains("pointmass"),
+        "{e}"
+    );
+
+    // Unknown env.
+    let out = reg_eval(&["--env", "hoper", "--ckpt", good.to_str().unwrap()]);
+    assert!(!out.status.success());
+    assert!(stderr(&out).contains("hoper"), "{}", stderr(&out));
+}
+
+#[test]
+fn reg_eval_rejects_a_dims_mismatch() {
+    // A checkpoint that claims env hopper but holds a 4 -> 2 policy.
+    let dir = tempfile::tempdir().unwrap();
+    let mut c = TrainConfig::defaults(Algo::Bc, "hopper", "hopper-medium-v2");
+    c.hidden = vec![8];
+    let learner = Learner::new(c, 4, 2, candle_core::Device::Cpu).unwrap();
+    let path = dir.path().join("odd.safetensors");
+    checkpoint::save(&learner, "0", &StatsAccumulator::default(), &path).unwrap();
+    let out = reg_eval(&["--env", "hopper", "--ckpt", path.to_str().unwrap()]);
+    assert!(!out.status.success());
+    let e = stderr(&out);
+    assert!(e.contains("odd.safetensors") && e.contains("4-wide"), "{e}");
+    // The library refuses it for collection too (load_policy works; dims are the caller's).
+    assert_eq!(reg::algo::load_policy(&path).unwrap().act_dim(), 2);
+}

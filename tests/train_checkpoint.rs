@@ -1,0 +1,247 @@
+//! Checkpoints and resume: save → load → evaluate gives the logged score; a resumed run is
+//! the uninterrupted run (same weights, Adam state, RNG and log); same seed → same losses.
+
+mod train_support;
+
+use reg::algo::checkpoint::{load_checkpoint, read_info};
+use reg::algo::{train, Algo, TrainConfig, TrainOptions};
+use reg::eval::{evaluate_checkpoint, EvalOptions};
+use safetensors::SafeTensors;
+use serde_json::Value;
+use std::path::Path;
+use train_support::pointmass_transitions;
+
+fn config(algo: Algo, lambda: f64) -> TrainConfig {
+    let mut c = TrainConfig::defaults(algo, "pointmass", "pointmass-mix");
+    c.alpha = 0.2;
+    c.lambda = lambda;
+    c.hidden = vec![32, 32];
+    c.batch_size = 64;
+    c.steps = 60;
+    c.log_every = 10;
+    // Not a multiple of log_every: the partial log interval must survive a resume.
+    c.checkpoint_every = 25;
+    c.eval_every = 30;
+    c.eval_episodes = 3;
+    c.seed = 7;
+    c
+}
+
+fn run(dir: &Path, c: &TrainConfig, data: &reg::data::Transitions, resume: bool) {
+    let opts = TrainOptions {
+        out: dir.to_path_buf(),
+        resume,
+        progress: false,
+    };
+    train(c.clone(), data, &opts).unwrap();
+}
+
+/// Log lines without the wall-clock field.
+fn log_lines(dir: &Path) -> Vec<Value> {
+    std::fs::read_to_string(dir.join("log.jsonl"))
+        .unwrap()
+        .lines()
+        .map(|l| {
+            let mut v: Value = serde_json::from_str(l).unwrap();
+            v.as_object_mut().unwrap().remove("steps_per_s");
+            v
+        })
+        .collect()
+}
+
+fn tensors(path: &Path) -> Vec<(String, Vec<u8>)> {
+    let bytes = std::fs::read(path).unwrap();
+    let st = SafeTensors::deserialize(&bytes).unwrap();
+    let mut out: Vec<(String, Vec<u8>)> = st
+        .tensors()
+        .into_iter()
+        .map(|(n, v)| (n, v.data().to_vec()))
+        .collect();
+    out.sort();
+    out
+}
+
+#[test]
+fn resume_reproduces_the_uninterrupted_run() {
+    let data = pointmass_transitions(20, 3);
+    for (algo, lambda) in [(Algo::Reg, 0.3), (Algo::Iql, 0.0)] {
+        let c = config(algo, lambda);
+        let a = tempfile::tempdir().unwrap();
+        let b = tempfile::tempdir().unwrap();
+        run(a.path(), &c, &data, false);
+        run(b.path(), &c, &data, false);
+        // Same seed, same data: identical losses and evaluations.
+        assert_eq!(
+            log_lines(a.path()),
+            log_lines(b.path()),
+            "{algo:?}: not deterministic"
+        );
+        assert_eq!(
+            tensors(&a.path().join("final.safetensors")),
+            tensors(&b.path().join("final.safetensors"))
+        );
+
+        // Interrupt b after its step-25 checkpoint: drop everything later, then resume.
+        std::fs::remove_file(b.path().join("final.safetensors")).unwrap();
+        std::fs::remove_file(b.path().join("ckpt_50.safetensors")).unwrap();
+        let log = std::fs::read_to_string(b.path().join("log.jsonl")).unwrap();
+        let partial: Vec<&str> = log.lines().take(3).collect();
+        std::fs::write(b.path().join("log.jsonl"), partial.join("\n") + "\n").unwrap();
+        run(b.path(), &c, &data, true);
+        assert_eq!(
+            log_lines(a.path()),
+            log_lines(b.path()),
+            "{algo:?}: resumed log differs"
+        );
+        assert_eq!(
+            tensors(&a.path().join("final.safetensors")),
+            tensors(&b.path().join("final.safetensors")),
+            "{algo:?}: resumed weights or Adam state differ"
+        );
+        let ck = load_checkpoint(
+            &a.path().join("final.safetensors"),
+            &candle_core::Device::Cpu,
+        )
+        .unwrap();
+        assert_eq!(ck.learner.step, 60);
+        assert_eq!(ck.learner.opt.actor.step, 60);
+    }
+}
+
+#[test]
+fn checkpoint_holds_every_network_and_metadata() {
+    let data = pointmass_transitions(10, 4);
+    let dir = tempfile::tempdir().unwrap();
+    let mut c = config(Algo::Reg, 0.3);
+    c.steps = 30;
+    // Hyperparameters survive the JSON metadata to the last bit.
+    c.alpha = 0.1 + 0.2;
+    c.lr_policy = 1.0 / 3.0 * 1e-3;
+    run(dir.path(), &c, &data, false);
+    let path = dir.path().join("final.safetensors");
+    let names: Vec<String> = tensors(&path).into_iter().map(|(n, _)| n).collect();
+    for n in [
+        "actor.l0.weight",
+        "actor.l2.bias",
+        "actor.log_std",
+        "value.l1.weight",
+        "q1.l0.weight",
+        "q2.l2.bias",
+        "q1_target.l0.weight",
+        "q2_target.l2.bias",
+        "adam.actor.m.actor.log_std",
+        "adam.critic.v.q2.l0.weight",
+        "adam.value.m.value.l0.bias",
+    ] {
+        assert!(names.iter().any(|x| x == n), "{n} missing from {names:?}");
+    }
+    let info = read_info(&path).unwrap();
+    assert_eq!(
+        (info.env.as_str(), info.obs_dim, info.act_dim, info.step),
+        ("pointmass", 4, 2, 30)
+    );
+    assert_eq!(info.config, c);
+    assert_eq!(
+        info.dataset_sha256,
+        reg::algo::trainer::transitions_sha256(&data)
+    );
+    assert_eq!(info.dataset_sha256.len(), 64);
+    assert!(dir.path().join("ckpt_25.safetensors").is_file());
+    let cfg: TrainConfig =
+        serde_json::from_str(&std::fs::read_to_string(dir.path().join("config.json")).unwrap())
+            .unwrap();
+    assert_eq!(cfg, c);
+    // The log has exactly the documented keys (plus extras) on every line.
+    for line in log_lines(dir.path()) {
+        let keys: &[&str] = match line["kind"].as_str().unwrap() {
+            "train" => &[
+                "step",
+                "value_loss",
+                "policy_loss",
+                "critic_loss",
+                "g_wbc_norm",
+                "g_pg_norm",
+                "cos_wbc_pg",
+                "pos_weight_frac",
+                "lr_policy",
+                "lr_value",
+                "lr_critic",
+            ],
+            "eval" => &[
+                "step",
+                "score_mean",
+                "score_std",
+                "return_mean",
+                "return_std",
+                "episodes",
+                "scores",
+            ],
+            k => panic!("unknown kind {k}"),
+        };
+        for k in keys {
+            assert!(line.get(*k).is_some(), "{k} missing in {line}");
+        }
+    }
+}
+
+#[test]
+fn saved_checkpoint_evaluates_to_the_logged_return() {
+    let data = pointmass_transitions(10, 5);
+    let dir = tempfile::tempdir().unwrap();
+    let c = config(Algo::Reg, 0.3);
+    run(dir.path(), &c, &data, false);
+    let last_eval = log_lines(dir.path())
+        .into_iter()
+        .rfind(|l| l["kind"] == "eval")
+        .unwrap();
+    assert_eq!(last_eval["step"], 60);
+    let opts = EvalOptions {
+        episodes: 3,
+        seed: 0,
+        goal: None,
+    };
+    let report =
+        evaluate_checkpoint("pointmass", &dir.path().join("final.safetensors"), &opts).unwrap();
+    assert_eq!(
+        report.return_mean,
+        last_eval["return_mean"].as_f64().unwrap()
+    );
+    let returns: Vec<f64> = report.episodes.iter().map(|e| e.ret).collect();
+    let logged: Vec<f64> = last_eval["returns"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|v| v.as_f64().unwrap())
+        .collect();
+    assert_eq!(returns, logged);
+}
+
+#[test]
+fn run_directory_misuse_is_refused() {
+    let data = pointmass_transitions(10, 6);
+    let dir = tempfile::tempdir().unwrap();
+    let mut c = config(Algo::Bc, 0.0);
+    c.steps = 20;
+    run(dir.path(), &c, &data, false);
+    let opts = |resume| TrainOptions {
+        out: dir.path().to_path_buf(),
+        resume,
+        progress: false,
+    };
+    let err = train(c.clone(), &data, &opts(false))
+        .unwrap_err()
+        .to_string();
+    assert!(err.contains("--resume"), "{err}");
+    let mut other = c.clone();
+    other.seed = 8;
+    let err = train(other, &data, &opts(true)).unwrap_err().to_string();
+    assert!(err.contains("seed"), "{err}");
+    let other_data = pointmass_transitions(10, 9);
+    let err = train(c.clone(), &other_data, &opts(true))
+        .unwrap_err()
+        .to_string();
+    assert!(err.contains("other data"), "{err}");
+    // Resuming a finished run does nothing and succeeds.
+    let s = train(c, &data, &opts(true)).unwrap();
+    assert_eq!((s.steps, s.resumed_from), (20, Some(20)));
+}

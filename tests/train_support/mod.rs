@@ -1,0 +1,89 @@
+//! Shared by the training tests: a small generated dataset on the `pointmass` task.
+//!
+//! The behaviour mixes three policies, one per episode: 30% noisy goal-seeking (toward the
+//! rewarded goal), 60% noisy decoy-seeking (toward (-0.8, -0.8), far from the goal), 10%
+//! uniform random. Behaviour cloning imitates the average, which the decoy dominates; an
+//! offline RL method must pick the goal-seeking actions out by their value.
+
+#![allow(dead_code)]
+
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use rand_distr::{Distribution, Normal};
+use reg::data::{Preprocessing, Transitions};
+use reg::envs::{pointmass, Env};
+use std::ops::Range;
+
+/// Where the decoy behaviour drives.
+pub const DECOY: [f64; 2] = [-0.8, -0.8];
+
+/// A proportional controller toward `target` plus Gaussian noise, clipped to [-1, 1].
+fn seek(obs: &[f64], target: [f64; 2], noise: &Normal<f64>, rng: &mut ChaCha8Rng) -> Vec<f64> {
+    (0..2)
+        .map(|i| {
+            (3.0 * (target[i] - obs[i]) - 0.5 * obs[2 + i] + noise.sample(rng)).clamp(-1.0, 1.0)
+        })
+        .collect()
+}
+
+/// `episodes` episodes of 100 steps, preprocessed as IQL does for locomotion (reward scaled
+/// by 1000 / (max − min episode return), actions clipped to ±(1 − 1e-5)).
+pub fn pointmass_transitions(episodes: usize, seed: u64) -> Transitions {
+    let mut env = pointmass::make().unwrap();
+    let mut rng = ChaCha8Rng::seed_from_u64(seed);
+    let noise = Normal::new(0.0, 0.3).unwrap();
+    let mut t = Transitions {
+        obs_dim: 4,
+        act_dim: 2,
+        ..Transitions::default()
+    };
+    let mut ranges: Vec<Range<usize>> = Vec::new();
+    for ep in 0..episodes {
+        let behaviour: f64 = rng.random();
+        let mut obs = env.reset(Some(seed * 100_000 + ep as u64)).unwrap();
+        let start = t.len();
+        loop {
+            let action = if behaviour < 0.3 {
+                seek(&obs, pointmass::GOAL, &noise, &mut rng)
+            } else if behaviour < 0.9 {
+                seek(&obs, DECOY, &noise, &mut rng)
+            } else {
+                (0..2).map(|_| rng.random_range(-1.0..1.0)).collect()
+            };
+            let step = env.step(&action).unwrap();
+            t.observations.extend(obs.iter().map(|&x| x as f32));
+            t.actions.extend(action.iter().map(|&x| x as f32));
+            t.rewards.push(step.reward as f32);
+            t.next_observations
+                .extend(step.obs.iter().map(|&x| x as f32));
+            t.dones.push(if step.terminated { 1.0 } else { 0.0 });
+            obs = step.obs;
+            if step.terminated || step.truncated {
+                break;
+            }
+        }
+        ranges.push(start..t.len());
+    }
+    Preprocessing::Locomotion.apply(&mut t, &ranges).unwrap();
+    t
+}
+
+/// The mean return of uniformly random actions on `pointmass` over `episodes` episodes
+/// (episode i seeded with i, like the evaluation).
+pub fn random_policy_return(episodes: usize) -> f64 {
+    let mut env = pointmass::make().unwrap();
+    let mut rng = ChaCha8Rng::seed_from_u64(12345);
+    let mut total = 0.0;
+    for ep in 0..episodes {
+        env.reset(Some(ep as u64)).unwrap();
+        loop {
+            let a: Vec<f64> = (0..2).map(|_| rng.random_range(-1.0..1.0)).collect();
+            let s = env.step(&a).unwrap();
+            total += s.reward;
+            if s.terminated || s.truncated {
+                break;
+            }
+        }
+    }
+    total / episodes as f64
+}
