@@ -13,7 +13,9 @@ fn main() {
         fail(&format!("MuJoCo header {HEADER} not found: {SETUP_HINT}"));
     }
     if !mujoco_library_present() {
-        fail(&format!("libmujoco.so not found in the system library paths: {SETUP_HINT}"));
+        fail(&format!(
+            "libmujoco.so not found in the system library paths: {SETUP_HINT}"
+        ));
     }
     // Debian ships no pkg-config file for MuJoCo; the library sits in the default multiarch path.
     println!("cargo:rustc-link-lib=dylib=mujoco");

@@ -22,6 +22,7 @@ use crate::policy::{Policy, RandomPolicy};
 use candle_core::Device;
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
+use rayon::prelude::*;
 use serde::Serialize;
 use std::fmt::Write as _;
 use std::sync::Arc;
@@ -435,6 +436,9 @@ pub struct TrainBenchConfig {
     pub transitions: usize,
     /// Seed of the data and of the networks.
     pub seed: u64,
+    /// Fused CPU kernels (the default) or the straightforward candle formulation (for a
+    /// before/after comparison in one run; results are identical).
+    pub fused: bool,
 }
 
 impl Default for TrainBenchConfig {
@@ -455,6 +459,7 @@ impl Default for TrainBenchConfig {
             repeats: 3,
             transitions: 100_000,
             seed: 0,
+            fused: true,
         }
     }
 }
@@ -465,9 +470,8 @@ pub fn synthetic_transitions(n: usize, obs_dim: usize, act_dim: usize, seed: u64
     use rand::Rng;
     use rand_distr::{Distribution, StandardNormal};
     let mut rng = ChaCha8Rng::seed_from_u64(seed);
-    let mut normal = |len: usize| -> Vec<f32> {
-        (0..len).map(|_| StandardNormal.sample(&mut rng)).collect()
-    };
+    let mut normal =
+        |len: usize| -> Vec<f32> { (0..len).map(|_| StandardNormal.sample(&mut rng)).collect() };
     let observations = normal(n * obs_dim);
     let next_observations = normal(n * obs_dim);
     let rewards = normal(n);
@@ -505,7 +509,9 @@ fn bench_train_config(config: &TrainBenchConfig, algo: Algo, lambda: f64) -> Tra
 /// rayon pool (`RAYON_NUM_THREADS`).
 pub fn train_benchmarks(config: &TrainBenchConfig) -> Result<Vec<Measurement>, BenchError> {
     if config.steps == 0 {
-        return Err(BenchError::Config("--train-steps must be at least 1".into()));
+        return Err(BenchError::Config(
+            "--train-steps must be at least 1".into(),
+        ));
     }
     let data = synthetic_transitions(
         config.transitions.max(1),
@@ -517,6 +523,7 @@ pub fn train_benchmarks(config: &TrainBenchConfig) -> Result<Vec<Measurement>, B
     for (label, algo, lambda) in &config.algos {
         let tc = bench_train_config(config, *algo, *lambda);
         let mut learner = Learner::new(tc, config.obs_dim, config.act_dim, Device::Cpu)?;
+        learner.set_fused_kernels(config.fused);
         for _ in 0..config.warmup {
             learner.update(&data)?;
         }
@@ -538,6 +545,10 @@ pub fn train_benchmarks(config: &TrainBenchConfig) -> Result<Vec<Measurement>, B
                 ("batch", config.batch_size.to_string()),
                 ("hidden", format!("{:?}", config.hidden).replace(' ', "")),
                 ("threads", rayon::current_num_threads().to_string()),
+                (
+                    "kernels",
+                    if config.fused { "fused" } else { "reference" }.into(),
+                ),
                 ("steps", config.steps.to_string()),
                 ("repeats", config.repeats.max(1).to_string()),
             ],
@@ -560,6 +571,8 @@ pub struct EvalBenchConfig {
     /// A trained checkpoint whose policy is evaluated instead of a fresh one (a fresh
     /// policy falls early, so its episodes are short).
     pub ckpt: Option<std::path::PathBuf>,
+    /// Env steps per env of the fixed-length measurement (`policy_env_step`).
+    pub steps_per_env: usize,
     /// Timed repetitions; the best rate is reported.
     pub repeats: usize,
     /// Seed of the first episode and of the fresh policy.
@@ -573,6 +586,7 @@ impl Default for EvalBenchConfig {
             episodes: 10,
             hidden: vec![256, 256],
             ckpt: None,
+            steps_per_env: 1000,
             repeats: 3,
             seed: 0,
         }
@@ -585,7 +599,9 @@ impl Default for EvalBenchConfig {
 /// at a time on one thread.
 pub fn eval_benchmarks(config: &EvalBenchConfig) -> Result<Vec<Measurement>, BenchError> {
     if config.episodes == 0 {
-        return Err(BenchError::Config("--eval-episodes must be at least 1".into()));
+        return Err(BenchError::Config(
+            "--eval-episodes must be at least 1".into(),
+        ));
     }
     let probe = envs::make(&config.env)?;
     let (obs_dim, act_dim) = (probe.obs_dim(), probe.act_dim());
@@ -629,6 +645,39 @@ pub fn eval_benchmarks(config: &EvalBenchConfig) -> Result<Vec<Measurement>, Ben
         best,
         "env steps/s",
     )];
+    // The same work with every env stepping exactly `steps_per_env` times (an episode that
+    // ends is reset with the next seed), so the figure does not depend on how long the policy
+    // keeps its balance: `episodes` × `steps_per_env` env steps in parallel.
+    let mut best = 0f64;
+    for _ in 0..config.repeats.max(1) {
+        let start = Instant::now();
+        (0..config.episodes as u64)
+            .into_par_iter()
+            .map(|i| {
+                fixed_length_rollout(
+                    &config.env,
+                    policy.as_ref(),
+                    config.seed + i,
+                    config.steps_per_env,
+                )
+            })
+            .collect::<Result<Vec<()>, BenchError>>()?;
+        let steps = config.episodes * config.steps_per_env;
+        best = best.max(steps as f64 / start.elapsed().as_secs_f64());
+    }
+    out.push(Measurement::new(
+        "policy_env_step",
+        &[
+            ("env", config.env.clone()),
+            ("policy", source.clone()),
+            ("envs", config.episodes.to_string()),
+            ("steps_per_env", config.steps_per_env.to_string()),
+            ("threads", rayon::current_num_threads().to_string()),
+            ("repeats", config.repeats.max(1).to_string()),
+        ],
+        best,
+        "env steps/s",
+    ));
     // The policy alone on observations of the right width (values do not matter for speed).
     let obs: Vec<f64> = (0..obs_dim).map(|i| (i as f64 * 0.37).sin()).collect();
     let calls = 2000;
@@ -655,6 +704,27 @@ pub fn eval_benchmarks(config: &EvalBenchConfig) -> Result<Vec<Measurement>, Ben
         "calls/s",
     ));
     Ok(out)
+}
+
+/// `steps` deterministic-policy env steps on a fresh env, resetting when an episode ends.
+fn fixed_length_rollout(
+    env: &str,
+    policy: &dyn Policy,
+    seed: u64,
+    steps: usize,
+) -> Result<(), BenchError> {
+    let mut e = envs::make(env)?;
+    let mut obs = e.reset(Some(seed))?;
+    for _ in 0..steps {
+        let action = policy.act_deterministic(&obs).swap_remove(0);
+        let step = e.step(&action)?;
+        obs = if step.terminated || step.truncated {
+            e.reset(None)?
+        } else {
+            step.obs
+        };
+    }
+    Ok(())
 }
 
 /// `peak_rss`: the process's peak resident memory so far (`VmHWM` of /proc/self/status), in
@@ -722,5 +792,40 @@ mod tests {
             repeats: 1,
         };
         assert!(matches!(env_benchmarks(&bad), Err(BenchError::Env(_))));
+    }
+
+    #[test]
+    fn train_and_eval_benchmarks_report_their_rows() {
+        let config = TrainBenchConfig {
+            hidden: vec![16, 16],
+            batch_size: 8,
+            warmup: 1,
+            steps: 2,
+            repeats: 1,
+            transitions: 50,
+            ..TrainBenchConfig::default()
+        };
+        let ms = train_benchmarks(&config).unwrap();
+        let algos: Vec<&str> = ms.iter().map(|m| m.config[0].1.as_str()).collect();
+        assert_eq!(algos, ["reg", "reg_lambda0", "iql", "bc"]);
+        assert!(ms.iter().all(|m| m.name == "train_step" && m.value > 0.0));
+        assert!(train_benchmarks(&TrainBenchConfig { steps: 0, ..config }).is_err());
+
+        let eval = EvalBenchConfig {
+            episodes: 2,
+            hidden: vec![8],
+            steps_per_env: 30,
+            repeats: 1,
+            ..EvalBenchConfig::default()
+        };
+        let ms = eval_benchmarks(&eval).unwrap();
+        let names: Vec<&str> = ms.iter().map(|m| m.name.as_str()).collect();
+        assert_eq!(
+            names,
+            ["eval_env_step", "policy_env_step", "policy_forward"]
+        );
+        assert!(ms.iter().all(|m| m.value.is_finite() && m.value > 0.0));
+        let peak = peak_memory().expect("Linux has /proc/self/status");
+        assert!(peak.value > 1.0, "{peak:?}");
     }
 }

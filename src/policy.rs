@@ -56,7 +56,9 @@ impl Policy for RandomPolicy {
 
     fn sample(&self, _obs: &[f64], rng: &mut ChaCha8Rng) -> ActionSample {
         ActionSample {
-            action: (0..self.act_dim).map(|_| rng.random_range(-1.0..=1.0)).collect(),
+            action: (0..self.act_dim)
+                .map(|_| rng.random_range(-1.0..=1.0))
+                .collect(),
             // Density of the uniform distribution on [-1, 1]^d.
             log_prob: -(self.act_dim as f64) * std::f64::consts::LN_2,
         }

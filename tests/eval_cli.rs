@@ -136,3 +136,115 @@ fn reg_eval_rejects_a_dims_mismatch() {
     // The library refuses it for collection too (load_policy works; dims are the caller's).
     assert_eq!(reg::algo::load_policy(&path).unwrap().act_dim(), 2);
 }
+
+/// A checkpoint for `env` trained a few steps on random transitions of the env's widths.
+fn tiny_checkpoint(dir: &Path, env: &str, obs_dim: usize, act_dim: usize) -> std::path::PathBuf {
+    let n = 64;
+    let wave = |k: usize| ((k as f32) * 0.37).sin();
+    let data = reg::data::Transitions {
+        obs_dim,
+        act_dim,
+        observations: (0..n * obs_dim).map(wave).collect(),
+        actions: (0..n * act_dim).map(|k| 0.9 * wave(k + 7)).collect(),
+        rewards: (0..n).map(|k| wave(k + 3)).collect(),
+        next_observations: (0..n * obs_dim).map(|k| wave(k + 1)).collect(),
+        dones: vec![0.0; n],
+    };
+    let mut c = TrainConfig::defaults(Algo::Bc, env, "tiny");
+    c.hidden = vec![16, 16];
+    c.batch_size = 16;
+    c.steps = 5;
+    c.eval_episodes = 0;
+    c.log_every = 5;
+    let opts = TrainOptions {
+        out: dir.to_path_buf(),
+        resume: false,
+        progress: false,
+    };
+    train(c, &data, &opts).unwrap();
+    dir.join("final.safetensors")
+}
+
+fn png_size(path: &Path) -> (u32, u32) {
+    let img = image::open(path).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
+    (img.width(), img.height())
+}
+
+#[test]
+fn reg_eval_plot_draws_locomotion_traces_and_maze_paths() {
+    let dir = tempfile::tempdir().unwrap();
+    let ckpt = trained_checkpoint(&dir.path().join("pm"));
+    let png = dir.path().join("pm.png");
+    let out = reg_eval(&[
+        "--env",
+        "pointmass",
+        "--ckpt",
+        ckpt.to_str().unwrap(),
+        "--episodes",
+        "2",
+        "--plot",
+        png.to_str().unwrap(),
+    ]);
+    assert!(out.status.success(), "{}", stderr(&out));
+    assert_eq!(png_size(&png), reg::plot::maze::DEFAULT_SIZE);
+
+    let ckpt = tiny_checkpoint(&dir.path().join("um"), "antmaze-umaze", 29, 8);
+    let png = dir.path().join("maze.png");
+    let out = reg_eval(&[
+        "--env",
+        "antmaze-umaze-v2",
+        "--ckpt",
+        ckpt.to_str().unwrap(),
+        "--episodes",
+        "2",
+        "--plot",
+        png.to_str().unwrap(),
+    ]);
+    assert!(out.status.success(), "{}", stderr(&out));
+    let walls = reg::plot::maze::maze_walls(reg::envs::antmaze::Maze::Umaze);
+    assert_eq!(
+        png_size(&png),
+        reg::plot::maze::maze_image_size(walls.len(), walls[0].len())
+    );
+
+    // A plot that cannot be written is an error naming the flag, after a clean evaluation.
+    let out = reg_eval(&[
+        "--env",
+        "antmaze-umaze-v2",
+        "--ckpt",
+        ckpt.to_str().unwrap(),
+        "--episodes",
+        "1",
+        "--plot",
+        "/proc/no-such-dir/x.png",
+    ]);
+    assert!(!out.status.success());
+    assert!(stderr(&out).contains("--plot"), "{}", stderr(&out));
+}
+
+#[test]
+fn evaluation_traces_follow_the_episode() {
+    let dir = tempfile::tempdir().unwrap();
+    let ckpt = trained_checkpoint(dir.path());
+    let opts = EvalOptions {
+        episodes: 2,
+        seed: 5,
+        goal: Some([0.75, 8.75]),
+    };
+    assert!(
+        evaluate_checkpoint("pointmass", &ckpt, &opts).is_err(),
+        "pointmass's goal is fixed"
+    );
+    let opts = EvalOptions { goal: None, ..opts };
+    let report = evaluate_checkpoint("pointmass", &ckpt, &opts).unwrap();
+    for e in &report.episodes {
+        assert_eq!(e.trace.positions.len(), e.length + 1);
+        assert_eq!(e.trace.rewards.len(), e.length);
+        let sum: f64 = e.trace.rewards.iter().sum();
+        assert!((sum - e.ret).abs() < 1e-9);
+        // Pointmass resets uniformly in [-1, 1]^2 at rest.
+        assert!(e.trace.positions[0].iter().all(|p| p.abs() <= 1.0));
+        assert_ne!(e.trace.positions[0], e.trace.positions[e.length]);
+        assert_eq!(e.trace.goal, Some(reg::envs::pointmass::GOAL));
+    }
+}

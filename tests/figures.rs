@@ -481,7 +481,7 @@ fn umaze_trajectories_png() {
         }
         p
     };
-    maze_trajectories_for(Maze::Umaze, [0.6, 8.4], &[path(0.3), path(-0.4)], &out).unwrap();
+    maze_trajectories_for(Maze::Umaze, &[[0.6, 8.4]], &[path(0.3), path(-0.4)], &out).unwrap();
     let img = decode(&out);
     assert_eq!(img.dimensions(), maze_image_size(5, 5));
     assert!(
@@ -492,8 +492,8 @@ fn umaze_trajectories_png() {
     assert!(count_color(&img, [213, 94, 0]) > 200, "second path drawn");
 
     let ragged = vec![vec![true, false], vec![true]];
-    let e =
-        reg::plot::maze::maze_trajectories(&ragged, [0.0, 0.0], [1.0, 1.0], &[], &out).unwrap_err();
+    let e = reg::plot::maze::maze_trajectories(&ragged, [0.0, 0.0], &[[1.0, 1.0]], &[], &out)
+        .unwrap_err();
     assert!(e.to_string().contains("row 1"), "{e}");
 }
 

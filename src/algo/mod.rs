@@ -13,6 +13,7 @@ pub mod batch;
 pub mod bc;
 pub mod checkpoint;
 pub mod config;
+pub mod fused;
 pub mod iql;
 pub mod networks;
 pub mod policy;
@@ -92,6 +93,39 @@ pub enum AlgoError {
     Eval(#[from] crate::eval::EvalError),
 }
 
+/// The device named by a `--device` flag: `cpu`, `cuda` (= `cuda:0`) or `cuda:N`. A CUDA
+/// device needs a build with the `cuda` cargo feature (candle's CUDA backend) and a GPU;
+/// otherwise the error says which of the two is missing.
+pub fn parse_device(name: &str) -> Result<Device, AlgoError> {
+    let name = name.trim();
+    if name == "cpu" {
+        return Ok(Device::Cpu);
+    }
+    let ordinal = match name.strip_prefix("cuda") {
+        Some("") => 0,
+        Some(rest) => rest
+            .strip_prefix(':')
+            .and_then(|n| n.parse::<usize>().ok())
+            .ok_or_else(|| {
+                AlgoError::Config(format!(
+                    "device {name:?}: expected cpu, cuda or cuda:N with N a GPU index"
+                ))
+            })?,
+        None => {
+            return Err(AlgoError::Config(format!(
+                "device {name:?}: expected cpu, cuda or cuda:N"
+            )))
+        }
+    };
+    if !cfg!(feature = "cuda") {
+        return Err(AlgoError::Config(format!(
+            "device {name:?}: this build has no CUDA support (rebuild with `--features cuda`)"
+        )));
+    }
+    Device::new_cuda(ordinal)
+        .map_err(|e| AlgoError::Config(format!("device {name:?}: cannot open the GPU: {e}")))
+}
+
 /// What one update step measured (`None`: the algorithm has no such quantity).
 #[derive(Debug, Clone, Copy, PartialEq, Default)]
 pub struct StepStats {
@@ -128,6 +162,9 @@ pub struct Optimizers {
     pub value: Adam,
     /// Q1 and Q2 together.
     pub critic: Adam,
+    /// Use the fused CPU kernels for Adam and Polyak averaging (default; bit-identical to
+    /// the candle formulation, which `false` selects).
+    pub fused: bool,
 }
 
 impl Optimizers {
@@ -146,6 +183,7 @@ impl Optimizers {
             actor: make(nets.actor.named_vars(), config.lr_policy)?,
             value: make(nets.value.named_vars("value"), config.lr_value)?,
             critic: make(nets.critic_vars(), config.lr_critic)?,
+            fused: true,
         })
     }
 }
@@ -283,6 +321,20 @@ impl Learner {
         };
         self.step += 1;
         Ok(stats)
+    }
+
+    /// Selects the fused CPU kernels (`true`, the default) or the straightforward candle
+    /// formulation of the optimizer and Polyak steps (`false`); both give identical results.
+    pub fn set_fused_kernels(&mut self, fused: bool) {
+        self.nets.set_fused(fused);
+        self.opt.fused = fused;
+        for adam in [
+            &mut self.opt.actor,
+            &mut self.opt.value,
+            &mut self.opt.critic,
+        ] {
+            adam.fused = fused;
+        }
     }
 
     /// The current policy as a plain-Rust [`GaussianPolicy`] (for evaluation).

@@ -72,8 +72,15 @@ impl Linear {
         })
     }
 
-    fn forward(&self, x: &Tensor) -> Result<Tensor> {
-        x.matmul(&self.weight.t()?)?.broadcast_add(&self.bias)
+    /// `x Wᵀ + b`; `fused` adds the bias with [`super::fused::bias_add`] (same values and
+    /// gradients, a cheaper backward pass) where the tensors are on the CPU.
+    fn forward(&self, x: &Tensor, fused: bool) -> Result<Tensor> {
+        let xw = x.matmul(&self.weight.t()?)?;
+        if fused && super::fused::is_cpu_f32_contiguous(&xw) {
+            super::fused::bias_add(&xw, &self.bias)
+        } else {
+            xw.broadcast_add(&self.bias)
+        }
     }
 }
 
@@ -84,6 +91,9 @@ pub struct Mlp {
     pub layers: Vec<Linear>,
     /// Hidden nonlinearity.
     pub activation: Activation,
+    /// Use the fused CPU bias kernel (default; identical results to candle's
+    /// `broadcast_add`, which `false` selects).
+    pub fused: bool,
 }
 
 impl Mlp {
@@ -103,7 +113,11 @@ impl Mlp {
             .windows(2)
             .map(|w| Linear::new(w[0], w[1], rng, device))
             .collect::<Result<Vec<_>>>()?;
-        Ok(Mlp { layers, activation })
+        Ok(Mlp {
+            layers,
+            activation,
+            fused: true,
+        })
     }
 
     /// Forward pass.
@@ -111,9 +125,12 @@ impl Mlp {
         let mut h = x.clone();
         let last = self.layers.len() - 1;
         for (i, layer) in self.layers.iter().enumerate() {
-            h = layer.forward(&h)?;
+            h = layer.forward(&h, self.fused)?;
             if i < last {
                 h = match self.activation {
+                    Activation::Relu if self.fused && super::fused::is_cpu_f32_contiguous(&h) => {
+                        super::fused::relu(&h)?
+                    }
                     Activation::Relu => h.relu()?,
                     Activation::Swish => h.silu()?,
                 };
@@ -224,6 +241,21 @@ impl Networks {
         })
     }
 
+    /// Selects the fused CPU kernels of every network's forward/backward pass (`true`, the
+    /// default) or candle's plain ops (`false`); both give identical results.
+    pub fn set_fused(&mut self, fused: bool) {
+        for mlp in [
+            &mut self.actor.net,
+            &mut self.value,
+            &mut self.q1,
+            &mut self.q2,
+            &mut self.q1_target,
+            &mut self.q2_target,
+        ] {
+            mlp.fused = fused;
+        }
+    }
+
     /// Every parameter by name (the checkpoint layout).
     pub fn named_vars(&self) -> Vec<(String, Var)> {
         let mut v = self.actor.named_vars();
@@ -279,16 +311,34 @@ fn copy_mlp(src: &Mlp) -> Result<Mlp> {
     Ok(Mlp {
         layers,
         activation: src.activation,
+        fused: src.fused,
     })
 }
 
-/// Polyak averaging `target ← tau · online + (1 − tau) · target`, parameter by parameter.
+/// Polyak averaging `target ← tau · online + (1 − tau) · target`, parameter by parameter
+/// (on the CPU by a fused in-place loop, bit-identical to [`polyak_reference`]).
 pub fn polyak(online: &Mlp, target: &Mlp, tau: f64) -> Result<()> {
     for (o, t) in online.layers.iter().zip(&target.layers) {
         for (ov, tv) in [(&o.weight, &t.weight), (&o.bias, &t.bias)] {
-            let next = ((ov.as_tensor() * tau)? + (tv.as_tensor() * (1.0 - tau))?)?;
-            tv.set(&next)?;
+            if !super::fused::polyak_step(ov.as_tensor(), tv.as_tensor(), tau)? {
+                polyak_param_reference(ov, tv, tau)?;
+            }
         }
     }
     Ok(())
+}
+
+/// [`polyak`] written with candle tensor ops (the readable formulation).
+pub fn polyak_reference(online: &Mlp, target: &Mlp, tau: f64) -> Result<()> {
+    for (o, t) in online.layers.iter().zip(&target.layers) {
+        for (ov, tv) in [(&o.weight, &t.weight), (&o.bias, &t.bias)] {
+            polyak_param_reference(ov, tv, tau)?;
+        }
+    }
+    Ok(())
+}
+
+fn polyak_param_reference(ov: &Var, tv: &Var, tau: f64) -> Result<()> {
+    let next = ((ov.as_tensor() * tau)? + (tv.as_tensor() * (1.0 - tau))?)?;
+    tv.set(&next)
 }

@@ -9,13 +9,63 @@ use rand_chacha::ChaCha8Rng;
 use rand_distr::{Distribution, StandardNormal};
 use std::path::Path;
 
-/// One dense layer, weight `out × in` row-major.
+/// One dense layer, weight `out × in` row-major, kept transposed (`in × out`) as well so the
+/// forward pass runs over contiguous output lanes.
 #[derive(Debug, Clone, PartialEq)]
 struct Dense {
     weight: Vec<f32>,
+    weight_t: Vec<f32>,
     bias: Vec<f32>,
     inp: usize,
     out: usize,
+}
+
+impl Dense {
+    fn new(weight: Vec<f32>, bias: Vec<f32>, inp: usize, out: usize) -> Dense {
+        let mut weight_t = vec![0f32; weight.len()];
+        for o in 0..out {
+            for i in 0..inp {
+                weight_t[i * out + o] = weight[o * inp + i];
+            }
+        }
+        Dense {
+            weight,
+            weight_t,
+            bias,
+            inp,
+            out,
+        }
+    }
+
+    /// `bias + W h`. Each output sums `w[o][i] h[i]` in input order from the identity of
+    /// `Iterator::sum`, exactly as the row-by-row dot product ([`Dense::forward_rows`]) does,
+    /// so the results are bit-identical; looping over inputs outside and outputs inside
+    /// lets the compiler vectorise across outputs (a dot product's sequential f32 sum
+    /// cannot be).
+    fn forward(&self, h: &[f32]) -> Vec<f32> {
+        let zero: f32 = std::iter::empty::<f32>().sum();
+        let mut acc = vec![zero; self.out];
+        for (&x, col) in h.iter().zip(self.weight_t.chunks_exact(self.out)) {
+            for (a, &w) in acc.iter_mut().zip(col) {
+                *a += w * x;
+            }
+        }
+        // `bias + sum` (f32 addition is commutative, so this is the same bits).
+        for (a, &b) in acc.iter_mut().zip(&self.bias) {
+            *a += b;
+        }
+        acc
+    }
+
+    /// `bias + W h` as one dot product per output row (the straightforward formulation).
+    #[cfg(test)]
+    fn forward_rows(&self, h: &[f32]) -> Vec<f32> {
+        let mut out = self.bias.clone();
+        for (o, row) in out.iter_mut().zip(self.weight.chunks_exact(self.inp)) {
+            *o += row.iter().zip(h).map(|(w, x)| w * x).sum::<f32>();
+        }
+        out
+    }
 }
 
 /// The Gaussian policy `N(tanh(MLP(s)), exp(log_std)²)`; its deterministic action is the
@@ -42,12 +92,12 @@ impl GaussianPolicy {
         let mut layers = Vec::new();
         for l in &actor.net.layers {
             let (out, inp) = l.weight.as_tensor().dims2()?;
-            layers.push(Dense {
-                weight: l.weight.as_tensor().flatten_all()?.to_vec1()?,
-                bias: l.bias.as_tensor().to_vec1()?,
+            layers.push(Dense::new(
+                l.weight.as_tensor().flatten_all()?.to_vec1()?,
+                l.bias.as_tensor().to_vec1()?,
                 inp,
                 out,
-            });
+            ));
         }
         let log_std = actor.log_std.as_tensor().to_vec1::<f32>()?;
         GaussianPolicy::from_parts(layers, log_std, config, obs_dim, act_dim)
@@ -99,12 +149,7 @@ impl GaussianPolicy {
                     "{wname} has shape {ws:?} and {bname} {bs:?}, expected [{expect_out}, {expect_in}] and [{expect_out}]"
                 ));
             }
-            layers.push(Dense {
-                weight: w,
-                bias: b,
-                inp: expect_in,
-                out: expect_out,
-            });
+            layers.push(Dense::new(w, b, expect_in, expect_out));
             expect_in = expect_out;
         }
         let (ls_shape, log_std) =
@@ -133,10 +178,7 @@ impl GaussianPolicy {
         let mut h: Vec<f32> = obs.iter().map(|&x| x as f32).collect();
         let last = self.layers.len() - 1;
         for (i, l) in self.layers.iter().enumerate() {
-            let mut out = l.bias.clone();
-            for (o, row) in out.iter_mut().zip(l.weight.chunks_exact(l.inp)) {
-                *o += row.iter().zip(&h).map(|(w, x)| w * x).sum::<f32>();
-            }
+            let mut out = l.forward(&h);
             if i < last {
                 for v in &mut out {
                     *v = match self.activation {
@@ -197,4 +239,47 @@ impl Policy for GaussianPolicy {
 /// checkpoint, or tensors that do not fit the stored dims.
 pub fn load_policy(path: &Path) -> Result<Box<dyn Policy>, AlgoError> {
     Ok(Box::new(checkpoint::load_gaussian_policy(path)?.1))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use rand::{Rng, SeedableRng};
+
+    #[test]
+    fn device_names_parse() {
+        assert!(matches!(
+            crate::algo::parse_device("cpu"),
+            Ok(candle_core::Device::Cpu)
+        ));
+        for bad in ["gpu", "cuda:", "cuda:x", "cuda0"] {
+            let err = crate::algo::parse_device(bad).unwrap_err().to_string();
+            assert!(err.contains(bad), "{err}");
+        }
+        if !cfg!(feature = "cuda") {
+            let err = crate::algo::parse_device("cuda:0").unwrap_err().to_string();
+            assert!(err.contains("--features cuda"), "{err}");
+        }
+    }
+
+    #[test]
+    fn transposed_forward_is_bit_identical_to_row_dot_products() {
+        let mut rng = ChaCha8Rng::seed_from_u64(3);
+        for (inp, out) in [(11, 256), (256, 256), (256, 3), (1, 1), (17, 5)] {
+            let w: Vec<f32> = (0..inp * out)
+                .map(|_| rng.random_range(-1.0..1.0))
+                .collect();
+            let mut b: Vec<f32> = (0..out).map(|_| rng.random_range(-0.1..0.1)).collect();
+            // Signed zeros must come out the same too.
+            b[0] = -0.0;
+            let layer = Dense::new(w, b, inp, out);
+            for _ in 0..20 {
+                let mut h: Vec<f32> = (0..inp).map(|_| rng.random_range(-3.0..3.0)).collect();
+                h[0] = 0.0;
+                let fast: Vec<u32> = layer.forward(&h).iter().map(|v| v.to_bits()).collect();
+                let slow: Vec<u32> = layer.forward_rows(&h).iter().map(|v| v.to_bits()).collect();
+                assert_eq!(fast, slow, "{inp}x{out}");
+            }
+        }
+    }
 }

@@ -11,7 +11,7 @@
 
 use super::batch::{standard_normal, Batch};
 use super::config::{PgBaseline, TrainConfig};
-use super::networks::{gaussian_log_prob, polyak, Networks};
+use super::networks::{gaussian_log_prob, polyak, polyak_reference, Networks};
 use super::{Optimizers, StepStats};
 use candle_core::{backprop::GradStore, Result, Tensor, Var};
 use rand_chacha::ChaCha8Rng;
@@ -53,6 +53,7 @@ pub fn critic_and_polyak(
     let (q1, q2) = nets.q(&batch.obs, &batch.act)?;
     let loss = critic_loss(&q1, &q2, &y)?;
     opt.critic.step(&loss.backward()?)?;
+    let polyak = if opt.fused { polyak } else { polyak_reference };
     polyak(&nets.q1, &nets.q1_target, config.tau)?;
     polyak(&nets.q2, &nets.q2_target, config.tau)?;
     scalar(&loss)

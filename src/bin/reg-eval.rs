@@ -3,8 +3,10 @@
 
 use anyhow::{bail, Context};
 use clap::Parser;
-use reg::eval::{evaluate_checkpoint, EvalOptions};
-use std::path::PathBuf;
+use reg::envs::EnvKind;
+use reg::eval::{evaluate_checkpoint, EvalOptions, EvalReport};
+use reg::plot::maze;
+use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 
 #[derive(Parser)]
@@ -32,6 +34,10 @@ struct Args {
     /// A fixed goal `x,y` for AntMaze.
     #[arg(long)]
     goal: Option<String>,
+    /// Also draw the episodes into this PNG: for AntMaze the maze from above with every
+    /// episode's xy path, for the other envs x position and reward over time.
+    #[arg(long, value_name = "FILE.png")]
+    plot: Option<PathBuf>,
 }
 
 fn parse_goal(s: &str) -> anyhow::Result<[f64; 2]> {
@@ -58,6 +64,9 @@ fn run(args: Args) -> anyhow::Result<()> {
         goal,
     };
     let report = evaluate_checkpoint(&args.env, &args.ckpt, &opts)?;
+    if let Some(out) = &args.plot {
+        plot(&args.env, &report, out).with_context(|| format!("--plot {}", out.display()))?;
+    }
     if args.json {
         let v = serde_json::json!({
             "env": report.env,
@@ -87,6 +96,30 @@ fn run(args: Args) -> anyhow::Result<()> {
     if let (Some(m), Some(s)) = (report.score_mean, report.score_std) {
         println!("normalized score {m:.2} ± {s:.2}");
     }
+    Ok(())
+}
+
+fn plot(env: &str, report: &EvalReport, out: &Path) -> anyhow::Result<()> {
+    let traces = report.episodes.iter().map(|e| &e.trace);
+    match reg::envs::registry::resolve(env)? {
+        EnvKind::AntMaze(maze, _) => {
+            let paths: Vec<Vec<[f64; 2]>> = traces.clone().map(|t| t.positions.clone()).collect();
+            let goals: Vec<[f64; 2]> = traces.filter_map(|t| t.goal).collect();
+            maze::maze_trajectories_for(maze, &goals, &paths, out)?;
+        }
+        _ => {
+            let episodes: Vec<(Vec<f64>, Vec<f64>)> = traces
+                .map(|t| {
+                    (
+                        t.positions.iter().map(|p| p[0]).collect(),
+                        t.rewards.clone(),
+                    )
+                })
+                .collect();
+            maze::locomotion_traces(&episodes, out)?;
+        }
+    }
+    eprintln!("wrote {}", out.display());
     Ok(())
 }
 

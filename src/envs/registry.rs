@@ -13,6 +13,9 @@ pub enum EnvKind {
     Locomotion(Robot),
     /// AntMaze in one of the three mazes, with its goal schedule (`-v2`: per episode).
     AntMaze(Maze, GoalSchedule),
+    /// The project's own small test task (a 2-D point mass driven to a goal); not a D4RL
+    /// env, so it has no normalized score.
+    PointMass,
 }
 
 impl EnvKind {
@@ -21,6 +24,7 @@ impl EnvKind {
         match self {
             EnvKind::Locomotion(r) => r.name(),
             EnvKind::AntMaze(maze, goals) => antmaze::env_name(maze, goals),
+            EnvKind::PointMass => "pointmass",
         }
     }
 
@@ -30,6 +34,7 @@ impl EnvKind {
         for goals in [GoalSchedule::PerEpisode, GoalSchedule::PerInstance] {
             names.extend(Maze::ALL.map(|maze| antmaze::env_name(maze, goals)));
         }
+        names.push("pointmass");
         names
     }
 }
@@ -81,6 +86,9 @@ pub fn resolve(name: &str) -> Result<EnvKind, EnvError> {
     if let Some((maze, goals)) = antmaze::parse_name(&n) {
         return Ok(EnvKind::AntMaze(maze, goals));
     }
+    if n == "pointmass" {
+        return Ok(EnvKind::PointMass);
+    }
     Err(EnvError::Unknown {
         name: name.to_string(),
         close: close_matches(&n, &known_names()),
@@ -129,12 +137,9 @@ fn edit_distance(a: &str, b: &str) -> usize {
 
 /// Builds the environment a name resolves to.
 pub fn make(name: &str) -> Result<Box<dyn Env>, EnvError> {
-    // The project's own test task (not a D4RL env, so not an EnvKind).
-    if normalize_name(name) == "pointmass" {
-        return Ok(Box::new(super::pointmass::make()?));
-    }
     match resolve(name)? {
         EnvKind::Locomotion(robot) => Ok(Box::new(locomotion::make(robot)?)),
         EnvKind::AntMaze(maze, goals) => Ok(Box::new(antmaze::make(maze, goals)?)),
+        EnvKind::PointMass => Ok(Box::new(super::pointmass::make()?)),
     }
 }

@@ -69,6 +69,30 @@ pub struct Episode {
     pub terminated: bool,
     /// D4RL normalized score ×100 (None for envs without reference returns).
     pub score: Option<f64>,
+    /// What the episode went through, for plots (`reg-eval --plot`).
+    #[serde(skip)]
+    pub trace: Trace,
+}
+
+/// An episode's path for plotting: `qpos[0..2]` after the reset and after every step (x and y
+/// for AntMaze and Ant; x and height for the planar robots), the reward of every step, and
+/// the goal of goal-reaching tasks.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct Trace {
+    /// `qpos[0..2]`, `length + 1` points.
+    pub positions: Vec<[f64; 2]>,
+    /// Reward per step, `length` values.
+    pub rewards: Vec<f64>,
+    /// The episode's goal (AntMaze).
+    pub goal: Option<[f64; 2]>,
+}
+
+impl Trace {
+    fn record(&mut self, env: &dyn Env) {
+        let q = env.qpos();
+        self.positions
+            .push([q[0], q.get(1).copied().unwrap_or(0.0)]);
+    }
 }
 
 /// The outcome of an evaluation.
@@ -146,7 +170,8 @@ pub fn evaluate_with(
             if let Some(goal) = opts.goal {
                 e.set_fixed_goal(goal).map_err(env_err)?;
             }
-            let (ret, length, terminated) = rollout(e.as_mut(), policy, seed).map_err(env_err)?;
+            let (ret, length, terminated, trace) =
+                rollout(e.as_mut(), policy, seed).map_err(env_err)?;
             let score = envs::score::normalized_score(env, ret).ok();
             Ok(Episode {
                 seed,
@@ -154,6 +179,7 @@ pub fn evaluate_with(
                 length,
                 terminated,
                 score,
+                trace,
             })
         })
         .collect::<Result<Vec<_>, EvalError>>()?;
@@ -177,13 +203,18 @@ pub fn evaluate_with(
     })
 }
 
-/// One episode with deterministic actions: `(return, length, terminated)`.
+/// One episode with deterministic actions: `(return, length, terminated, trace)`.
 pub fn rollout(
     env: &mut dyn Env,
     policy: &dyn Policy,
     seed: u64,
-) -> Result<(f64, usize, bool), EnvError> {
+) -> Result<(f64, usize, bool, Trace), EnvError> {
     let mut obs = env.reset(Some(seed))?;
+    let mut trace = Trace {
+        goal: env.goal(),
+        ..Trace::default()
+    };
+    trace.record(env);
     let mut ret = 0.0;
     let mut length = 0;
     loop {
@@ -195,8 +226,10 @@ pub fn rollout(
         let step = env.step(&action)?;
         ret += step.reward;
         length += 1;
+        trace.record(env);
+        trace.rewards.push(step.reward);
         if step.terminated || step.truncated {
-            return Ok((ret, length, step.terminated));
+            return Ok((ret, length, step.terminated, trace));
         }
         obs = step.obs;
     }
@@ -226,10 +259,6 @@ pub enum CheckpointEvalError {
 
 /// The canonical env name of a user-given env or dataset name (`hopper-medium-v2` → `hopper`).
 pub fn canonical_env(name: &str) -> Result<String, EnvError> {
-    let n = envs::registry::normalize_name(name);
-    if n == "pointmass" {
-        return Ok(n);
-    }
     Ok(envs::registry::resolve(name)?.name().to_string())
 }
 

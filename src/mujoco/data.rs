@@ -80,7 +80,10 @@ impl Data {
             let fatal = matches!(kind, 0 | 4..=7);
             if fatal && w.number > n0 {
                 return Err(MujocoError::Simulation {
-                    kind: WARNING_NAMES.get(kind).copied().unwrap_or("unknown warning"),
+                    kind: WARNING_NAMES
+                        .get(kind)
+                        .copied()
+                        .unwrap_or("unknown warning"),
                     info: w.lastinfo,
                     time,
                 });

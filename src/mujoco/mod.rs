@@ -6,7 +6,12 @@
 //! warnings (bad qacc, NaN in qpos, ...) are returned by the step that raised them.
 
 mod ffi {
-    #![allow(non_camel_case_types, non_snake_case, non_upper_case_globals, dead_code)]
+    #![allow(
+        non_camel_case_types,
+        non_snake_case,
+        non_upper_case_globals,
+        dead_code
+    )]
     #![allow(clippy::all, unused_imports)]
     include!(concat!(env!("OUT_DIR"), "/mujoco_bindings.rs"));
 }
@@ -106,7 +111,9 @@ fn c_text(msg: *const c_char) -> String {
         return String::new();
     }
     // SAFETY: MuJoCo passes a NUL-terminated string valid for the duration of the call.
-    unsafe { CStr::from_ptr(msg) }.to_string_lossy().into_owned()
+    unsafe { CStr::from_ptr(msg) }
+        .to_string_lossy()
+        .into_owned()
 }
 
 /// Returns and clears the `mju_error` message raised on this thread, if any.

@@ -68,16 +68,13 @@ impl Model {
         Self::load(name, &file_name, vfs.ptr)
     }
 
-    fn load(
-        source_name: &str,
-        file: &CStr,
-        vfs: *const ffi::mjVFS,
-    ) -> Result<Model, MujocoError> {
+    fn load(source_name: &str, file: &CStr, vfs: *const ffi::mjVFS) -> Result<Model, MujocoError> {
         install_handlers();
         let mut error = vec![0 as c_char; ERROR_LEN];
         // SAFETY: `file` is NUL-terminated, `vfs` is null or a live mjVFS, and `error` has
         // ERROR_LEN writable bytes.
-        let ptr = unsafe { ffi::mj_loadXML(file.as_ptr(), vfs, error.as_mut_ptr(), ERROR_LEN as i32) };
+        let ptr =
+            unsafe { ffi::mj_loadXML(file.as_ptr(), vfs, error.as_mut_ptr(), ERROR_LEN as i32) };
         let engine = take_engine_error();
         if ptr.is_null() {
             // SAFETY: MuJoCo NUL-terminates the error buffer it was given.

@@ -30,12 +30,12 @@ pub fn maze_walls(maze: Maze) -> Vec<Vec<bool>> {
 /// [`maze_trajectories`] for one of D4RL's mazes: its walls, the start at its R cell.
 pub fn maze_trajectories_for(
     maze: Maze,
-    goal: [f64; 2],
+    goals: &[[f64; 2]],
     paths: &[Vec<[f64; 2]>],
     out: &Path,
 ) -> Result<()> {
     let start = maze.cell_xy(maze.reset_cell());
-    maze_trajectories(&maze_walls(maze), start, goal, paths, out)
+    maze_trajectories(&maze_walls(maze), start, goals, paths, out)
 }
 
 /// Default figure size of [`locomotion_traces`].
@@ -50,24 +50,25 @@ pub fn maze_image_size(rows: usize, cols: usize) -> (u32, u32) {
 /// Draws a maze from above with each episode's xy path into the PNG `out`.
 ///
 /// `walls[i][j]` is true where cell (row i, column j) is a wall block (`1` / `#` in D4RL's maps);
-/// rows may not be ragged. `start` and `goal` are world xy (see [`cell_center`]); `paths` holds
-/// one xy polyline per episode. Non-finite points are skipped.
+/// rows may not be ragged. `start` and `goals` are world xy (see [`cell_center`]): one goal
+/// shared by every episode, or one per episode (AntMaze `-v2` draws a goal per episode);
+/// `paths` holds one xy polyline per episode. Non-finite points are skipped.
 pub fn maze_trajectories(
     walls: &[Vec<bool>],
     start: [f64; 2],
-    goal: [f64; 2],
+    goals: &[[f64; 2]],
     paths: &[Vec<[f64; 2]>],
     out: &Path,
 ) -> Result<()> {
     let size = maze_image_size(walls.len(), walls.first().map_or(0, |r| r.len()));
-    maze_trajectories_sized(walls, start, goal, paths, out, size)
+    maze_trajectories_sized(walls, start, goals, paths, out, size)
 }
 
 /// [`maze_trajectories`] with an explicit image size in pixels.
 pub fn maze_trajectories_sized(
     walls: &[Vec<bool>],
     start: [f64; 2],
-    goal: [f64; 2],
+    goals: &[[f64; 2]],
     paths: &[Vec<[f64; 2]>],
     out: &Path,
     (width, height): (u32, u32),
@@ -154,33 +155,39 @@ pub fn maze_trajectories_sized(
         .map_err(&err)?
         .label("start")
         .legend(|(x, y)| Circle::new((x + 8, y), 6, BLACK.filled()));
-    // The goal region of AntMaze's sparse reward: within GOAL_RADIUS (0.5 m) of the goal,
+    // The goal region of AntMaze's sparse reward: within GOAL_RADIUS (0.5 m) of each goal,
     // drawn to scale as a polygon (a pixel-radius circle would not follow the axes' scale).
     let goal_color = RGBColor(0, 160, 60);
-    let ring: Vec<(f64, f64)> = (0..48)
-        .map(|k| {
-            let a = k as f64 / 48.0 * std::f64::consts::TAU;
-            (
-                goal[0] + GOAL_RADIUS * a.cos(),
-                goal[1] + GOAL_RADIUS * a.sin(),
-            )
-        })
-        .collect();
-    chart
-        .draw_series(std::iter::once(Polygon::new(
-            ring,
-            goal_color.mix(0.35).filled(),
-        )))
-        .map_err(&err)?;
-    chart
-        .draw_series(std::iter::once(Circle::new(
-            (goal[0], goal[1]),
-            5,
-            goal_color.filled(),
-        )))
-        .map_err(&err)?
-        .label(format!("goal (reached within {GOAL_RADIUS} m)"))
-        .legend(move |(x, y)| Circle::new((x + 8, y), 6, goal_color.filled()));
+    for (k, goal) in goals.iter().enumerate() {
+        let ring: Vec<(f64, f64)> = (0..48)
+            .map(|n| {
+                let a = n as f64 / 48.0 * std::f64::consts::TAU;
+                (
+                    goal[0] + GOAL_RADIUS * a.cos(),
+                    goal[1] + GOAL_RADIUS * a.sin(),
+                )
+            })
+            .collect();
+        chart
+            .draw_series(std::iter::once(Polygon::new(
+                ring,
+                goal_color.mix(0.35).filled(),
+            )))
+            .map_err(&err)?;
+        let centre = chart
+            .draw_series(std::iter::once(Circle::new(
+                (goal[0], goal[1]),
+                5,
+                goal_color.filled(),
+            )))
+            .map_err(&err)?;
+        if k == 0 {
+            let label = if goals.len() == 1 { "goal" } else { "goals" };
+            centre
+                .label(format!("{label} (reached within {GOAL_RADIUS} m)"))
+                .legend(move |(x, y)| Circle::new((x + 8, y), 6, goal_color.filled()));
+        }
+    }
     chart
         .configure_series_labels()
         .position(SeriesLabelPosition::UpperRight)

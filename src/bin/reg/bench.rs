@@ -44,6 +44,13 @@ pub struct Args {
     /// Timed gradient steps per algorithm and repetition (after 5 untimed ones).
     #[arg(long, default_value_t = 50)]
     train_steps: usize,
+    /// Rows of the training group to run (repeatable): reg, reg_lambda0, iql, bc; default all.
+    #[arg(long = "train-algo")]
+    train_algos: Vec<String>,
+    /// Train with the straightforward candle formulation instead of the fused CPU kernels
+    /// (identical results; for before/after comparisons).
+    #[arg(long)]
+    reference_kernels: bool,
     /// Minibatch size of the training group.
     #[arg(long, default_value_t = 512)]
     batch_size: usize,
@@ -85,13 +92,26 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         report.extend(env_benchmarks(&config).context("simulation benchmark failed")?);
     }
     if suites.contains(&Suite::Train) {
-        let config = TrainBenchConfig {
+        let mut config = TrainBenchConfig {
             steps: args.train_steps,
             batch_size: args.batch_size,
             repeats: args.repeats,
             seed: args.seed,
+            fused: !args.reference_kernels,
             ..TrainBenchConfig::default()
         };
+        if !args.train_algos.is_empty() {
+            for name in &args.train_algos {
+                if !config.algos.iter().any(|(label, _, _)| label == name) {
+                    anyhow::bail!(
+                        "--train-algo {name:?}: expected one of reg, reg_lambda0, iql, bc"
+                    );
+                }
+            }
+            config
+                .algos
+                .retain(|(label, _, _)| args.train_algos.contains(label));
+        }
         report.extend(train_benchmarks(&config).context("training benchmark failed")?);
     }
     if suites.contains(&Suite::Eval) {

@@ -14,7 +14,11 @@ use clap::{Parser, Subcommand};
 use std::process::ExitCode;
 
 #[derive(Parser)]
-#[command(name = "reg", version, about = "Offline RL (REG, IQL, BC) on native MuJoCo D4RL environments")]
+#[command(
+    name = "reg",
+    version,
+    about = "Offline RL (REG, IQL, BC) on native MuJoCo D4RL environments"
+)]
 struct Cli {
     #[command(subcommand)]
     command: Command,

@@ -1,0 +1,107 @@
+//! The fused CPU kernels (Adam, Polyak averaging: `reg::algo::fused`) give bit-identical
+//! results to the straightforward candle formulation: whole training runs of every
+//! algorithm, with both selections, must end with the same bits in every parameter and
+//! optimizer moment and report the same losses.
+
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use reg::algo::{Algo, Learner, TrainConfig};
+use reg::data::Transitions;
+
+fn random_transitions(n: usize, obs_dim: usize, act_dim: usize) -> Transitions {
+    let mut rng = ChaCha8Rng::seed_from_u64(7);
+    let mut v =
+        |k: usize, s: f32| -> Vec<f32> { (0..k).map(|_| rng.random_range(-s..s)).collect() };
+    Transitions {
+        obs_dim,
+        act_dim,
+        observations: v(n * obs_dim, 2.0),
+        actions: v(n * act_dim, 1.0),
+        rewards: v(n, 1.0),
+        next_observations: v(n * obs_dim, 2.0),
+        dones: (0..n)
+            .map(|i| if i % 30 == 0 { 1.0 } else { 0.0 })
+            .collect(),
+    }
+}
+
+/// Every parameter and Adam moment as raw bits, by name.
+fn state_bits(l: &Learner) -> Vec<(String, Vec<u32>)> {
+    let mut tensors: Vec<(String, candle_core::Tensor)> = l
+        .nets
+        .named_vars()
+        .into_iter()
+        .map(|(n, v)| (n, v.as_tensor().clone()))
+        .collect();
+    tensors.extend(l.opt.actor.state_tensors("actor"));
+    tensors.extend(l.opt.value.state_tensors("value"));
+    tensors.extend(l.opt.critic.state_tensors("critic"));
+    tensors
+        .into_iter()
+        .map(|(n, t)| {
+            let bits = t
+                .flatten_all()
+                .unwrap()
+                .to_vec1::<f32>()
+                .unwrap()
+                .iter()
+                .map(|x| x.to_bits())
+                .collect();
+            (n, bits)
+        })
+        .collect()
+}
+
+fn run(algo: Algo, lambda: f64, fused: bool, data: &Transitions) -> (Vec<String>, Learner) {
+    let mut c = TrainConfig::defaults(algo, "hopper", "hopper-medium-v2");
+    c.lambda = lambda;
+    c.hidden = vec![64, 48];
+    c.batch_size = 96;
+    c.steps = 40;
+    let mut learner =
+        Learner::new(c, data.obs_dim, data.act_dim, candle_core::Device::Cpu).unwrap();
+    learner.set_fused_kernels(fused);
+    let stats = (0..12)
+        .map(|_| format!("{:?}", learner.update(data).unwrap()))
+        .collect();
+    (stats, learner)
+}
+
+#[test]
+fn fused_kernels_match_the_candle_formulation_bit_for_bit() {
+    let data = random_transitions(500, 11, 3);
+    for (algo, lambda) in [
+        (Algo::Reg, 0.4),
+        (Algo::Reg, 0.0),
+        (Algo::Iql, 0.0),
+        (Algo::Bc, 0.0),
+    ] {
+        let (stats_fused, fused) = run(algo, lambda, true, &data);
+        let (stats_ref, reference) = run(algo, lambda, false, &data);
+        assert_eq!(
+            stats_fused, stats_ref,
+            "{algo:?} λ={lambda}: step statistics differ"
+        );
+        let (a, b) = (state_bits(&fused), state_bits(&reference));
+        assert_eq!(a.len(), b.len());
+        for ((name, x), (_, y)) in a.iter().zip(&b) {
+            assert!(
+                x == y,
+                "{algo:?} λ={lambda}: {name} differs between fused and reference"
+            );
+        }
+        // The runs really trained: the weights moved away from the initialisation.
+        let init = Learner::new(
+            fused.config.clone(),
+            data.obs_dim,
+            data.act_dim,
+            candle_core::Device::Cpu,
+        )
+        .unwrap();
+        assert_ne!(
+            state_bits(&init)[0].1,
+            a[0].1,
+            "{algo:?}: actor weights did not change"
+        );
+    }
+}
