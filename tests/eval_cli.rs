@@ -30,12 +30,21 @@ fn trained_checkpoint(dir: &Path) -> std::path::PathBuf {
     c.steps = 20;
     c.eval_episodes = 0;
     c.log_every = 10;
+    train_into(dir, c, &data)
+}
+
+/// Trains `config` on `data` into `dir` and returns its final checkpoint.
+fn train_into(
+    dir: &Path,
+    config: TrainConfig,
+    data: &reg::data::Transitions,
+) -> std::path::PathBuf {
     let opts = TrainOptions {
         out: dir.to_path_buf(),
         resume: false,
         progress: false,
     };
-    train(c, &data, &opts).unwrap();
+    train(config, data, &opts).unwrap();
     dir.join("final.safetensors")
 }
 
@@ -156,13 +165,7 @@ fn tiny_checkpoint(dir: &Path, env: &str, obs_dim: usize, act_dim: usize) -> std
     c.steps = 5;
     c.eval_episodes = 0;
     c.log_every = 5;
-    let opts = TrainOptions {
-        out: dir.to_path_buf(),
-        resume: false,
-        progress: false,
-    };
-    train(c, &data, &opts).unwrap();
-    dir.join("final.safetensors")
+    train_into(dir, c, &data)
 }
 
 fn png_size(path: &Path) -> (u32, u32) {

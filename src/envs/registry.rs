@@ -39,7 +39,8 @@ impl EnvKind {
     }
 }
 
-const LOCOMOTION_DATASETS: [&str; 6] = [
+/// The Gym-MuJoCo dataset kinds D4RL ships for each locomotion env.
+pub const LOCOMOTION_DATASETS: [&str; 6] = [
     "random",
     "medium",
     "expert",

@@ -7,7 +7,7 @@
 //! dataset names each row covers.
 
 use super::antmaze;
-use super::registry::{close_matches, normalize_name};
+use super::registry::{close_matches, normalize_name, LOCOMOTION_DATASETS};
 
 /// The reference returns of one D4RL env and all its datasets.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -60,16 +60,6 @@ pub const REFERENCE_RETURNS: [ReferenceReturns; 5] = [
         min: 0.0,
         max: 1.0,
     },
-];
-
-/// The Gym-MuJoCo datasets of each locomotion env.
-const LOCOMOTION_DATASETS: [&str; 6] = [
-    "random",
-    "medium",
-    "expert",
-    "medium-replay",
-    "medium-expert",
-    "full-replay",
 ];
 
 /// A scoring error.
