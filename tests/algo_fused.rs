@@ -3,27 +3,10 @@
 //! algorithm, with both selections, must end with the same bits in every parameter and
 //! optimizer moment and report the same losses.
 
-use rand::{Rng, SeedableRng};
-use rand_chacha::ChaCha8Rng;
+mod train_support;
+
 use reg::algo::{Algo, Learner, TrainConfig};
 use reg::data::Transitions;
-
-fn random_transitions(n: usize, obs_dim: usize, act_dim: usize) -> Transitions {
-    let mut rng = ChaCha8Rng::seed_from_u64(7);
-    let mut v =
-        |k: usize, s: f32| -> Vec<f32> { (0..k).map(|_| rng.random_range(-s..s)).collect() };
-    Transitions {
-        obs_dim,
-        act_dim,
-        observations: v(n * obs_dim, 2.0),
-        actions: v(n * act_dim, 1.0),
-        rewards: v(n, 1.0),
-        next_observations: v(n * obs_dim, 2.0),
-        dones: (0..n)
-            .map(|i| if i % 30 == 0 { 1.0 } else { 0.0 })
-            .collect(),
-    }
-}
 
 /// Every parameter and Adam moment as raw bits, by name.
 fn state_bits(l: &Learner) -> Vec<(String, Vec<u32>)> {
@@ -69,7 +52,7 @@ fn run(algo: Algo, lambda: f64, fused: bool, data: &Transitions) -> (Vec<String>
 
 #[test]
 fn fused_kernels_match_the_candle_formulation_bit_for_bit() {
-    let data = random_transitions(500, 11, 3);
+    let data = train_support::random_transitions(500, 11, 3, 7, 30);
     for (algo, lambda) in [
         (Algo::Reg, 0.4),
         (Algo::Reg, 0.0),

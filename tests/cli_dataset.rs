@@ -84,30 +84,21 @@ fn good(n: usize) -> Table {
 fn write(path: &Path, t: &Table, skip: &str) {
     let _g = hdf5_guard();
     let f = hdf5::File::create(path).unwrap();
-    if skip != "observations" {
-        f.new_dataset_builder()
-            .with_data(&t.obs)
-            .create("observations")
-            .unwrap();
+    // Every key but `skip`.
+    fn put<T: hdf5::H5Type, D: ndarray::Dimension>(
+        f: &hdf5::File,
+        skip: &str,
+        key: &str,
+        data: &ndarray::Array<T, D>,
+    ) {
+        if key != skip {
+            f.new_dataset_builder().with_data(data).create(key).unwrap();
+        }
     }
-    if skip != "actions" {
-        f.new_dataset_builder()
-            .with_data(&t.act)
-            .create("actions")
-            .unwrap();
-    }
-    if skip != "rewards" {
-        f.new_dataset_builder()
-            .with_data(&t.rew)
-            .create("rewards")
-            .unwrap();
-    }
-    if skip != "terminals" {
-        f.new_dataset_builder()
-            .with_data(&t.term)
-            .create("terminals")
-            .unwrap();
-    }
+    put(&f, skip, "observations", &t.obs);
+    put(&f, skip, "actions", &t.act);
+    put(&f, skip, "rewards", &t.rew);
+    put(&f, skip, "terminals", &t.term);
     // Close now (not at some later handle drop) so the `reg` child can lock the file.
     f.close().unwrap();
 }

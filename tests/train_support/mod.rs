@@ -87,3 +87,28 @@ pub fn random_policy_return(episodes: usize) -> f64 {
     }
     total / episodes as f64
 }
+
+/// `n` transitions of uniform random values (observations in ±2, actions and rewards in ±1)
+/// with a termination every `done_every` rows: for tests where the values do not matter.
+pub fn random_transitions(
+    n: usize,
+    obs_dim: usize,
+    act_dim: usize,
+    seed: u64,
+    done_every: usize,
+) -> Transitions {
+    let mut rng = ChaCha8Rng::seed_from_u64(seed);
+    let mut v =
+        |k: usize, s: f32| -> Vec<f32> { (0..k).map(|_| rng.random_range(-s..s)).collect() };
+    Transitions {
+        obs_dim,
+        act_dim,
+        observations: v(n * obs_dim, 2.0),
+        actions: v(n * act_dim, 1.0),
+        rewards: v(n, 1.0),
+        next_observations: v(n * obs_dim, 2.0),
+        dones: (0..n)
+            .map(|i| if i % done_every == 0 { 1.0 } else { 0.0 })
+            .collect(),
+    }
+}
