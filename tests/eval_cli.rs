@@ -168,6 +168,20 @@ fn tiny_checkpoint(dir: &Path, env: &str, obs_dim: usize, act_dim: usize) -> std
     train_into(dir, c, &data)
 }
 
+/// `reg-eval --env ENV --ckpt CKPT --episodes N --plot PNG`.
+fn reg_eval_plot(env: &str, ckpt: &Path, episodes: usize, png: &Path) -> Output {
+    reg_eval(&[
+        "--env",
+        env,
+        "--ckpt",
+        ckpt.to_str().unwrap(),
+        "--episodes",
+        &episodes.to_string(),
+        "--plot",
+        png.to_str().unwrap(),
+    ])
+}
+
 fn png_size(path: &Path) -> (u32, u32) {
     let img = image::open(path).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
     (img.width(), img.height())
@@ -178,31 +192,13 @@ fn reg_eval_plot_draws_locomotion_traces_and_maze_paths() {
     let dir = tempfile::tempdir().unwrap();
     let ckpt = trained_checkpoint(&dir.path().join("pm"));
     let png = dir.path().join("pm.png");
-    let out = reg_eval(&[
-        "--env",
-        "pointmass",
-        "--ckpt",
-        ckpt.to_str().unwrap(),
-        "--episodes",
-        "2",
-        "--plot",
-        png.to_str().unwrap(),
-    ]);
+    let out = reg_eval_plot("pointmass", &ckpt, 2, &png);
     assert!(out.status.success(), "{}", stderr(&out));
     assert_eq!(png_size(&png), reg::plot::maze::DEFAULT_SIZE);
 
     let ckpt = tiny_checkpoint(&dir.path().join("um"), "antmaze-umaze", 29, 8);
     let png = dir.path().join("maze.png");
-    let out = reg_eval(&[
-        "--env",
-        "antmaze-umaze-v2",
-        "--ckpt",
-        ckpt.to_str().unwrap(),
-        "--episodes",
-        "2",
-        "--plot",
-        png.to_str().unwrap(),
-    ]);
+    let out = reg_eval_plot("antmaze-umaze-v2", &ckpt, 2, &png);
     assert!(out.status.success(), "{}", stderr(&out));
     let walls = reg::plot::maze::maze_walls(reg::envs::antmaze::Maze::Umaze);
     assert_eq!(
@@ -211,16 +207,12 @@ fn reg_eval_plot_draws_locomotion_traces_and_maze_paths() {
     );
 
     // A plot that cannot be written is an error naming the flag, after a clean evaluation.
-    let out = reg_eval(&[
-        "--env",
+    let out = reg_eval_plot(
         "antmaze-umaze-v2",
-        "--ckpt",
-        ckpt.to_str().unwrap(),
-        "--episodes",
-        "1",
-        "--plot",
-        "/proc/no-such-dir/x.png",
-    ]);
+        &ckpt,
+        1,
+        Path::new("/proc/no-such-dir/x.png"),
+    );
     assert!(!out.status.success());
     assert!(stderr(&out).contains("--plot"), "{}", stderr(&out));
 }

@@ -306,10 +306,6 @@ impl Task for AntMaze {
         (qpos, qvel)
     }
 
-    fn before_step(&self, _physics: &Physics) -> f64 {
-        0.0
-    }
-
     fn reward_and_termination(
         &self,
         physics: &Physics,

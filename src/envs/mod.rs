@@ -195,8 +195,11 @@ pub trait Task: Send {
     fn spec(&self) -> &EnvSpec;
     /// Draws the initial (qpos, qvel) for a new episode; called after `mj_resetData`.
     fn initial_state(&mut self, physics: &Physics, rng: &mut ChaCha8Rng) -> (Vec<f64>, Vec<f64>);
-    /// Measures what the reward compares before and after the step (e.g. torso x).
-    fn before_step(&self, physics: &Physics) -> f64;
+    /// Measures what the reward compares before and after the step (e.g. torso x). Tasks
+    /// whose reward depends on the post-step state alone keep the default.
+    fn before_step(&self, _physics: &Physics) -> f64 {
+        0.0
+    }
     /// Reward and termination for the step just simulated. `ctrl` is the applied control
     /// (after `NormalizedBoxEnv` scaling and clipping), `before` what `before_step` measured.
     fn reward_and_termination(&self, physics: &Physics, ctrl: &[f64], before: f64) -> (f64, bool);

@@ -47,10 +47,6 @@ impl Task for PointMass {
         (qpos, vec![0.0, 0.0])
     }
 
-    fn before_step(&self, _physics: &Physics) -> f64 {
-        0.0
-    }
-
     fn reward_and_termination(
         &self,
         physics: &Physics,
