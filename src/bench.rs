@@ -99,6 +99,9 @@ pub struct Machine {
     /// 1-minute load average when the report was started (from /proc/loadavg; a busy
     /// machine gives lower numbers), or `None` where unavailable.
     pub load_average: Option<f64>,
+    /// The widest vector instructions gemm's matmul kernels use here: `avx512f`, `avx2+fma`
+    /// or `baseline` (gemm picks its kernels at run time; AVX-512 doubles the matmul rate).
+    pub matmul_simd: String,
 }
 
 impl Machine {
@@ -126,8 +129,24 @@ impl Machine {
             load_average: std::fs::read_to_string("/proc/loadavg")
                 .ok()
                 .and_then(|t| t.split_whitespace().next()?.parse().ok()),
+            matmul_simd: matmul_simd().into(),
         }
     }
+}
+
+/// See [`Machine::matmul_simd`].
+fn matmul_simd() -> &'static str {
+    #[cfg(target_arch = "x86_64")]
+    {
+        if std::arch::is_x86_feature_detected!("avx512f") {
+            return "avx512f";
+        }
+        if std::arch::is_x86_feature_detected!("avx2") && std::arch::is_x86_feature_detected!("fma")
+        {
+            return "avx2+fma";
+        }
+    }
+    "baseline"
 }
 
 /// Measurements with the machine they were taken on.
@@ -187,8 +206,8 @@ impl Report {
             .load_average
             .map_or(String::new(), |l| format!(", load average {l:.2}"));
         let mut out = format!(
-            "machine: {} ({} CPUs{load}), MuJoCo {}, {} build\n",
-            m.cpu_model, m.nproc, m.mujoco_version, m.build
+            "machine: {} ({} CPUs{load}, matmul {}), MuJoCo {}, {} build\n",
+            m.cpu_model, m.nproc, m.matmul_simd, m.mujoco_version, m.build
         );
         let rows: Vec<[String; 4]> = self
             .measurements
@@ -545,6 +564,12 @@ pub fn train_benchmarks(config: &TrainBenchConfig) -> Result<Vec<Measurement>, B
                 ("batch", config.batch_size.to_string()),
                 ("hidden", format!("{:?}", config.hidden).replace(' ', "")),
                 ("threads", rayon::current_num_threads().to_string()),
+                // Candle's elementwise thread pool (its size is read once, from this variable
+                // or else the CPU count; see docs/BENCHMARKS.md).
+                (
+                    "candle_threads",
+                    std::env::var("CANDLE_NUM_THREADS").unwrap_or_else(|_| "auto".into()),
+                ),
                 (
                     "kernels",
                     if config.fused { "fused" } else { "reference" }.into(),
@@ -678,6 +703,47 @@ pub fn eval_benchmarks(config: &EvalBenchConfig) -> Result<Vec<Measurement>, Ben
         best,
         "env steps/s",
     ));
+    // The bare-physics bound of that row: the same trajectories (recorded in an untimed pass)
+    // replayed with bare mj_step, the envs in parallel on the same pool.
+    let recordings = (0..config.episodes as u64)
+        .into_par_iter()
+        .map(|i| {
+            record_fixed_length_rollout(
+                &config.env,
+                policy.as_ref(),
+                config.seed + i,
+                config.steps_per_env,
+            )
+        })
+        .collect::<Result<Vec<_>, BenchError>>()?;
+    let mut best = 0f64;
+    for _ in 0..config.repeats.max(1) {
+        let datas = recordings
+            .iter()
+            .map(|(model, _)| Data::new(Arc::clone(model)))
+            .collect::<Result<Vec<_>, _>>()?;
+        let start = Instant::now();
+        datas
+            .into_par_iter()
+            .zip(&recordings)
+            .map(|(data, (_, recording))| mj_step_rate(data, recording).map(|_| ()))
+            .collect::<Result<Vec<()>, BenchError>>()?;
+        let steps = config.episodes * config.steps_per_env;
+        best = best.max(steps as f64 / start.elapsed().as_secs_f64());
+    }
+    out.push(Measurement::new(
+        "policy_mj_step_per_frame_skip",
+        &[
+            ("env", config.env.clone()),
+            ("policy", source.clone()),
+            ("envs", config.episodes.to_string()),
+            ("steps_per_env", config.steps_per_env.to_string()),
+            ("threads", rayon::current_num_threads().to_string()),
+            ("repeats", config.repeats.max(1).to_string()),
+        ],
+        best,
+        "env steps/s",
+    ));
     // The policy alone on observations of the right width (values do not matter for speed).
     let obs: Vec<f64> = (0..obs_dim).map(|i| (i as f64 * 0.37).sin()).collect();
     let calls = 2000;
@@ -725,6 +791,44 @@ fn fixed_length_rollout(
         };
     }
     Ok(())
+}
+
+/// [`fixed_length_rollout`] again (untimed; the policy and the resets are deterministic, so
+/// the trajectory is the same), recording its episode starts and controls for
+/// [`mj_step_rate`], with the model it ran on.
+fn record_fixed_length_rollout(
+    env: &str,
+    policy: &dyn Policy,
+    seed: u64,
+    steps: usize,
+) -> Result<(Arc<crate::mujoco::Model>, Recording), BenchError> {
+    let mut e = envs::make(env)?;
+    let mut obs = e.reset(Some(seed))?;
+    let ranges = e.physics().model().actuator_ctrlrange();
+    let mut recording = Recording {
+        frame_skip: e.spec().frame_skip,
+        starts: vec![(0, e.qpos().to_vec(), e.qvel().to_vec())],
+        ctrl: Vec::with_capacity(steps),
+    };
+    for i in 0..steps {
+        let action = policy.act_deterministic(&obs).swap_remove(0);
+        let step = e.step(&action)?;
+        let mut c = vec![0.0; ranges.len()];
+        envs::scale_action(&action, &ranges, &mut c);
+        recording.ctrl.push(c);
+        obs = if step.terminated || step.truncated {
+            let obs = e.reset(None)?;
+            if i + 1 < steps {
+                recording
+                    .starts
+                    .push((i + 1, e.qpos().to_vec(), e.qvel().to_vec()));
+            }
+            obs
+        } else {
+            step.obs
+        };
+    }
+    Ok((Arc::clone(e.physics().data.model()), recording))
 }
 
 /// `peak_rss`: the process's peak resident memory so far (`VmHWM` of /proc/self/status), in
@@ -822,7 +926,12 @@ mod tests {
         let names: Vec<&str> = ms.iter().map(|m| m.name.as_str()).collect();
         assert_eq!(
             names,
-            ["eval_env_step", "policy_env_step", "policy_forward"]
+            [
+                "eval_env_step",
+                "policy_env_step",
+                "policy_mj_step_per_frame_skip",
+                "policy_forward"
+            ]
         );
         assert!(ms.iter().all(|m| m.value.is_finite() && m.value > 0.0));
         let peak = peak_memory().expect("Linux has /proc/self/status");

@@ -8,6 +8,7 @@
 //! - [`eval`]: policy evaluation in the native envs (normalized scores).
 //! - [`bench`]: named speed measurements behind `reg bench`.
 //! - [`plot`]: figures (the paper's Appendix B, learning curves, maze trajectories) as PNG.
+//! - [`sweep`]: grids of training runs from a TOML spec (`reg sweep`) and their results table.
 
 pub mod algo;
 pub mod bench;
@@ -17,3 +18,4 @@ pub mod eval;
 pub mod mujoco;
 pub mod plot;
 pub mod policy;
+pub mod sweep;

@@ -1,4 +1,4 @@
-//! The fused CPU kernels (Adam, Polyak averaging: `reg::algo::fused`) give bit-identical
+//! The fused CPU kernels (Adam, Polyak averaging, the MLP layer: `reg::algo::fused`) give bit-identical
 //! results to the straightforward candle formulation: whole training runs of every
 //! algorithm, with both selections, must end with the same bits in every parameter and
 //! optimizer moment and report the same losses.
@@ -35,16 +35,37 @@ fn state_bits(l: &Learner) -> Vec<(String, Vec<u32>)> {
         .collect()
 }
 
-fn run(algo: Algo, lambda: f64, fused: bool, data: &Transitions) -> (Vec<String>, Learner) {
+/// `steps` updates at widths `hidden` and minibatch size `batch`.
+struct Size {
+    hidden: Vec<usize>,
+    batch: usize,
+    steps: usize,
+}
+
+fn small() -> Size {
+    Size {
+        hidden: vec![64, 48],
+        batch: 96,
+        steps: 12,
+    }
+}
+
+fn run(
+    algo: Algo,
+    lambda: f64,
+    fused: bool,
+    size: &Size,
+    data: &Transitions,
+) -> (Vec<String>, Learner) {
     let mut c = TrainConfig::defaults(algo, "hopper", "hopper-medium-v2");
     c.lambda = lambda;
-    c.hidden = vec![64, 48];
-    c.batch_size = 96;
+    c.hidden = size.hidden.clone();
+    c.batch_size = size.batch;
     c.steps = 40;
     let mut learner =
         Learner::new(c, data.obs_dim, data.act_dim, candle_core::Device::Cpu).unwrap();
     learner.set_fused_kernels(fused);
-    let stats = (0..12)
+    let stats = (0..size.steps)
         .map(|_| format!("{:?}", learner.update(data).unwrap()))
         .collect();
     (stats, learner)
@@ -53,14 +74,21 @@ fn run(algo: Algo, lambda: f64, fused: bool, data: &Transitions) -> (Vec<String>
 #[test]
 fn fused_kernels_match_the_candle_formulation_bit_for_bit() {
     let data = train_support::random_transitions(500, 11, 3, 7, 30);
-    for (algo, lambda) in [
-        (Algo::Reg, 0.4),
-        (Algo::Reg, 0.0),
-        (Algo::Iql, 0.0),
-        (Algo::Bc, 0.0),
+    // The benchmark's shapes too: gemm's blocking depends on the matrix sizes.
+    let full = Size {
+        hidden: vec![256, 256],
+        batch: 512,
+        steps: 2,
+    };
+    for (algo, lambda, size) in [
+        (Algo::Reg, 0.4, small()),
+        (Algo::Reg, 0.0, small()),
+        (Algo::Iql, 0.0, small()),
+        (Algo::Bc, 0.0, small()),
+        (Algo::Reg, 0.4, full),
     ] {
-        let (stats_fused, fused) = run(algo, lambda, true, &data);
-        let (stats_ref, reference) = run(algo, lambda, false, &data);
+        let (stats_fused, fused) = run(algo, lambda, true, &size, &data);
+        let (stats_ref, reference) = run(algo, lambda, false, &size, &data);
         assert_eq!(
             stats_fused, stats_ref,
             "{algo:?} λ={lambda}: step statistics differ"

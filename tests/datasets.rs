@@ -285,6 +285,7 @@ fn collect_to(env: &str, steps: usize, seed: u64, out: &Path) -> reg::data::coll
         seed,
         noise: 0.0,
         algorithm: "random".into(),
+        deterministic: false,
     };
     collect(e.as_mut(), &policy, &cfg, out, &mut |_| {}).unwrap()
 }
@@ -408,6 +409,7 @@ fn collect_stops_after_the_requested_episodes_and_noise_keeps_actions_in_the_box
         seed: 11,
         noise: 0.5,
         algorithm: "random".into(),
+        deterministic: false,
     };
     let stats = collect(e.as_mut(), &policy, &cfg, &out, &mut |_| {}).unwrap();
     assert_eq!(stats.episodes, 3);

@@ -31,6 +31,7 @@ fn hopper_random(dir: &Path) -> std::path::PathBuf {
         seed: 0,
         noise: 0.0,
         algorithm: "random".into(),
+        deterministic: false,
     };
     collect(
         env.as_mut(),

@@ -5,6 +5,7 @@
 //! Tensor names are plain (`actor.l0.weight`, `q1_target.l1.bias`,
 //! `adam.actor.m.actor.l0.weight`), f32, so any safetensors reader opens the file.
 
+use super::adam::Adam;
 use super::policy::GaussianPolicy;
 use super::{AlgoError, Learner, StatsAccumulator, TrainConfig};
 use candle_core::{Device, Tensor, Var};
@@ -63,32 +64,16 @@ pub fn save(
     log_acc: &StatsAccumulator,
     path: &Path,
 ) -> Result<(), AlgoError> {
-    let mut tensors: Vec<(String, Tensor)> = learner
-        .nets
-        .named_vars()
-        .into_iter()
-        .map(|(n, v)| (n, v.as_tensor().clone()))
-        .collect();
-    tensors.extend(learner.opt.actor.state_tensors("actor"));
-    tensors.extend(learner.opt.value.state_tensors("value"));
-    tensors.extend(learner.opt.critic.state_tensors("critic"));
-    let mut buffers = Vec::with_capacity(tensors.len());
-    for (name, t) in &tensors {
-        let values = t.flatten_all()?.to_vec1::<f32>()?;
-        let bytes: Vec<u8> = values.iter().flat_map(|v| v.to_le_bytes()).collect();
-        buffers.push((name.clone(), t.dims().to_vec(), bytes));
-    }
-    let views = buffers
-        .iter()
-        .map(|(name, shape, bytes)| {
-            TensorView::new(Dtype::F32, shape.clone(), bytes)
-                .map(|v| (name.clone(), v))
-                .map_err(|e| ckpt_err(path, format!("tensor {name}: {e}")))
-        })
-        .collect::<Result<Vec<_>, _>>()?;
+    let tensors = state_tensors(
+        &learner.nets.named_vars(),
+        &[
+            ("actor", &learner.opt.actor),
+            ("value", &learner.opt.value),
+            ("critic", &learner.opt.critic),
+        ],
+    );
     let c = &learner.config;
     let mut meta = HashMap::new();
-    meta.insert("format".to_string(), FORMAT.to_string());
     meta.insert("reg_version".into(), env!("CARGO_PKG_VERSION").into());
     meta.insert("env".into(), c.env.clone());
     meta.insert("obs_dim".into(), learner.obs_dim.to_string());
@@ -106,9 +91,152 @@ pub fn save(
     meta.insert("adam_steps".into(), json(&adam_steps));
     meta.insert("rng".into(), json(&learner.rng));
     meta.insert("log_acc".into(), json(log_acc));
+    write_tensors(path, &tensors, meta)
+}
+
+/// The tensors a checkpoint stores: `vars` under their names, then the moments of each
+/// named optimizer (`adam.<name>.m.<param>`, `adam.<name>.v.<param>`); the inverse of
+/// [`CheckpointFile::restore`].
+pub fn state_tensors(
+    vars: &[(String, Var)],
+    optimizers: &[(&str, &Adam)],
+) -> Vec<(String, Tensor)> {
+    let mut tensors: Vec<(String, Tensor)> = vars
+        .iter()
+        .map(|(n, v)| (n.clone(), v.as_tensor().clone()))
+        .collect();
+    for (name, opt) in optimizers {
+        tensors.extend(opt.state_tensors(name));
+    }
+    tensors
+}
+
+/// Writes `tensors` (f32) with `meta` (the `format` key is added) to `path` atomically: the
+/// writer behind [`save`] and the checkpoints of algorithms with their own layout (SAC,
+/// `super::online`).
+pub fn write_tensors(
+    path: &Path,
+    tensors: &[(String, Tensor)],
+    mut meta: HashMap<String, String>,
+) -> Result<(), AlgoError> {
+    let mut buffers = Vec::with_capacity(tensors.len());
+    for (name, t) in tensors {
+        let values = t.flatten_all()?.to_vec1::<f32>()?;
+        let bytes: Vec<u8> = values.iter().flat_map(|v| v.to_le_bytes()).collect();
+        buffers.push((name.clone(), t.dims().to_vec(), bytes));
+    }
+    let views = buffers
+        .iter()
+        .map(|(name, shape, bytes)| {
+            TensorView::new(Dtype::F32, shape.clone(), bytes)
+                .map(|v| (name.clone(), v))
+                .map_err(|e| ckpt_err(path, format!("tensor {name}: {e}")))
+        })
+        .collect::<Result<Vec<_>, _>>()?;
+    meta.insert("format".to_string(), FORMAT.to_string());
     let bytes = safetensors::tensor::serialize(views, Some(meta))
         .map_err(|e| ckpt_err(path, e.to_string()))?;
     write_atomic(path, &bytes)
+}
+
+/// The metadata every reg checkpoint carries, whatever wrote it (offline trainer or SAC).
+#[derive(Debug, Clone, PartialEq)]
+pub struct CheckpointHeader {
+    /// Canonical env name.
+    pub env: String,
+    /// Observation width.
+    pub obs_dim: usize,
+    /// Action width.
+    pub act_dim: usize,
+    /// `reg`, `iql`, `bc` or `sac`.
+    pub algo: String,
+    /// Dataset name (`online` for SAC).
+    pub dataset: String,
+    /// Steps done when it was written (updates offline, env steps for SAC).
+    pub step: usize,
+    /// `reg` version that wrote it.
+    pub reg_version: String,
+}
+
+/// Reads the common metadata of any reg checkpoint (offline or SAC).
+pub fn read_header(path: &Path) -> Result<CheckpointHeader, AlgoError> {
+    CheckpointFile::open(path)?.header()
+}
+
+/// `(shape, row-major values)` of an f32 tensor read from a checkpoint.
+pub type F32Tensor = (Vec<usize>, Vec<f32>);
+
+/// A reg checkpoint opened for reading: metadata and f32 tensors by name, for algorithms
+/// with their own layout (SAC).
+pub struct CheckpointFile {
+    raw: Raw,
+}
+
+impl CheckpointFile {
+    /// Reads `path` and checks it is a reg checkpoint.
+    pub fn open(path: &Path) -> Result<CheckpointFile, AlgoError> {
+        Ok(CheckpointFile {
+            raw: Raw::read(path)?,
+        })
+    }
+
+    /// The file.
+    pub fn path(&self) -> &Path {
+        &self.raw.path
+    }
+
+    /// A metadata value (an error names the missing key).
+    pub fn meta(&self, key: &str) -> Result<&str, AlgoError> {
+        self.raw.get(key)
+    }
+
+    /// A metadata value parsed as JSON.
+    pub fn parse<T: serde::de::DeserializeOwned>(&self, key: &str) -> Result<T, AlgoError> {
+        self.raw.parse(key)
+    }
+
+    /// The common metadata.
+    pub fn header(&self) -> Result<CheckpointHeader, AlgoError> {
+        let r = &self.raw;
+        Ok(CheckpointHeader {
+            env: r.get("env")?.to_string(),
+            obs_dim: r.parse("obs_dim")?,
+            act_dim: r.parse("act_dim")?,
+            algo: r.get("algo")?.to_string(),
+            dataset: r.meta.get("dataset").cloned().unwrap_or_default(),
+            step: r.parse("step")?,
+            reg_version: r.get("reg_version")?.to_string(),
+        })
+    }
+
+    /// `(shape, values)` of the f32 tensor `name`; an error names it when missing.
+    pub fn tensor(&self, name: &str) -> Result<(Vec<usize>, Vec<f32>), AlgoError> {
+        let st = self.raw.tensors()?;
+        read_f32(&st, name)
+            .ok_or_else(|| ckpt_err(&self.raw.path, format!("f32 tensor {name} is missing")))
+    }
+
+    /// Sets each of `vars` and the moments of each named optimizer (`adam.<name>.m.<param>`,
+    /// `adam.<name>.v.<param>`) to the stored tensors, on `device`; an error names a missing
+    /// tensor or one whose shape does not fit.
+    pub fn restore(
+        &self,
+        vars: &[(String, Var)],
+        optimizers: &[(&str, &Adam)],
+        device: &Device,
+    ) -> Result<(), AlgoError> {
+        self.raw.restore(vars, optimizers, device)
+    }
+
+    /// Every f32 tensor by name (one pass over the file).
+    pub fn tensors(&self) -> Result<HashMap<String, F32Tensor>, AlgoError> {
+        let st = self.raw.tensors()?;
+        Ok(st
+            .names()
+            .into_iter()
+            .filter_map(|n| read_f32(&st, n).map(|t| (n.to_string(), t)))
+            .collect())
+    }
 }
 
 /// Writes `bytes` to `path` through a temporary sibling file and a rename.
@@ -131,7 +259,7 @@ pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<(), AlgoError> {
 }
 
 /// Compact JSON of a metadata value (these types always serialize).
-fn json<T: serde::Serialize + ?Sized>(value: &T) -> String {
+pub(crate) fn json<T: serde::Serialize + ?Sized>(value: &T) -> String {
     serde_json::to_string(value).unwrap_or_default()
 }
 
@@ -177,6 +305,13 @@ impl Raw {
     }
 
     fn info(&self) -> Result<CheckpointInfo, AlgoError> {
+        if self.meta.get("algo").map(String::as_str) == Some(super::sac::ALGO) {
+            return Err(ckpt_err(
+                &self.path,
+                "is a SAC checkpoint (written by `reg sac`), not an offline one: load its \
+                 policy with `load_policy`, its metadata with `read_header`",
+            ));
+        }
         let config: TrainConfig = self.parse("hyperparameters")?;
         config
             .validate()
@@ -196,6 +331,41 @@ impl Raw {
     fn tensors(&self) -> Result<SafeTensors<'_>, AlgoError> {
         SafeTensors::deserialize(&self.bytes)
             .map_err(|e| ckpt_err(&self.path, format!("corrupt tensor data ({e})")))
+    }
+
+    /// See [`CheckpointFile::restore`].
+    fn restore(
+        &self,
+        vars: &[(String, Var)],
+        optimizers: &[(&str, &Adam)],
+        device: &Device,
+    ) -> Result<(), AlgoError> {
+        let st = self.tensors()?;
+        let fill = |name: &str, var: &Var| -> Result<(), AlgoError> {
+            let (shape, values) = read_f32(&st, name)
+                .ok_or_else(|| ckpt_err(&self.path, format!("f32 tensor {name} is missing")))?;
+            if shape != var.dims() {
+                return Err(ckpt_err(
+                    &self.path,
+                    format!(
+                        "tensor {name} has shape {shape:?}, expected {:?}",
+                        var.dims()
+                    ),
+                ));
+            }
+            var.set(&Tensor::from_vec(values, shape, device)?)?;
+            Ok(())
+        };
+        for (name, var) in vars {
+            fill(name, var)?;
+        }
+        for (opt_name, opt) in optimizers {
+            for p in &opt.params {
+                fill(&format!("adam.{opt_name}.m.{}", p.name), &p.m)?;
+                fill(&format!("adam.{opt_name}.v.{}", p.name), &p.v)?;
+            }
+        }
+        Ok(())
     }
 }
 
@@ -237,41 +407,21 @@ pub fn load_gaussian_policy(path: &Path) -> Result<(CheckpointInfo, GaussianPoli
 pub fn load_checkpoint(path: &Path, device: &Device) -> Result<Checkpoint, AlgoError> {
     let raw = Raw::read(path)?;
     let info = raw.info()?;
-    let st = raw.tensors()?;
     let mut learner = Learner::new(
         info.config.clone(),
         info.obs_dim,
         info.act_dim,
         device.clone(),
     )?;
-    let fill = |name: &str, var: &Var| -> Result<(), AlgoError> {
-        let (shape, values) = read_f32(&st, name)
-            .ok_or_else(|| ckpt_err(path, format!("f32 tensor {name} is missing")))?;
-        if shape != var.dims() {
-            return Err(ckpt_err(
-                path,
-                format!(
-                    "tensor {name} has shape {shape:?}, expected {:?}",
-                    var.dims()
-                ),
-            ));
-        }
-        var.set(&Tensor::from_vec(values, shape, device)?)?;
-        Ok(())
-    };
-    for (name, var) in learner.nets.named_vars() {
-        fill(&name, &var)?;
-    }
-    for (opt_name, opt) in [
-        ("actor", &learner.opt.actor),
-        ("value", &learner.opt.value),
-        ("critic", &learner.opt.critic),
-    ] {
-        for p in &opt.params {
-            fill(&format!("adam.{opt_name}.m.{}", p.name), &p.m)?;
-            fill(&format!("adam.{opt_name}.v.{}", p.name), &p.v)?;
-        }
-    }
+    raw.restore(
+        &learner.nets.named_vars(),
+        &[
+            ("actor", &learner.opt.actor),
+            ("value", &learner.opt.value),
+            ("critic", &learner.opt.critic),
+        ],
+        device,
+    )?;
     let [a, v, c]: [usize; 3] = raw.parse("adam_steps")?;
     learner.opt.actor.step = a;
     learner.opt.value.step = v;

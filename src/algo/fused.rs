@@ -1,6 +1,7 @@
 //! Fused CPU kernels: the optimizer and Polyak updates as one in-place loop per parameter
 //! instead of a chain of candle ops (each of which allocates and writes a whole temporary),
-//! and the bias add and ReLU of the MLPs as candle custom ops with one-pass backward passes.
+//! and the MLP layers as candle custom ops with one-pass backward passes ([`linear`]: the
+//! whole `relu(x Wᵀ + b)` as one graph node; [`bias_add`] and [`relu`] on their own).
 //!
 //! Every kernel computes exactly the f32 operations, in the same order, that the candle
 //! formulation it replaces performs (candle's `t * s` is `affine(s, 0)`, i.e. `t * s + 0`
@@ -11,7 +12,9 @@
 //! callers use the candle formulation ([`super::adam::Adam::step_reference`],
 //! [`super::networks::polyak_reference`], `broadcast_add`, `relu`).
 
-use candle_core::{CpuStorage, InplaceOp1, Layout, Result, Storage, Tensor};
+use candle_core::backend::BackendStorage;
+use candle_core::{CpuStorage, InplaceOp1, Layout, Result, Shape, Storage, Tensor};
+use std::sync::OnceLock;
 
 /// Runs `f` on the f32 values of `t` if it is a contiguous f32 tensor on the CPU.
 pub fn with_cpu_slice<R>(t: &Tensor, f: impl FnOnce(&[f32]) -> R) -> Option<R> {
@@ -293,5 +296,139 @@ impl candle_core::CustomOp2 for ReluGrad {
             .map(|(&g, &x)| g * if x >= 0.0 { 1.0 } else { 0.0 })
             .collect();
         Ok((CpuStorage::F32(out), l1.shape().clone()))
+    }
+}
+
+/// One MLP layer `x Wᵀ + b` (`x: (B, in)`, `W: (out, in)`, `b: (out,)`), followed by a ReLU
+/// when `relu`, as one graph node instead of four (transpose, matmul, bias add, ReLU).
+///
+/// The forward pass makes the very gemm call of `x.matmul(&w.t())`, then adds the bias and
+/// applies `max(·, 0)` in place on its output. The backward pass computes, from the ReLU
+/// derivative `1(pre ≥ 0)` recorded by the forward pass, `δ = grad · 1(pre ≥ 0)` and then the
+/// gradients with the same gemm calls candle's autograd makes for the unfused layer:
+/// `dx = δ W` (skipped when `x` needs no gradient), `dW = (xᵀ δ)ᵀ`, `db` the column sum of δ.
+/// Candle's autograd adds each node's gradient to a zero tensor, which turns `-0.0` entries
+/// into `+0.0`; δ keeps them, and they give the same sums (every sum here starts from `+0.0`).
+/// So values and gradients are bit-identical to the unfused layer (`tests/algo_fused.rs`).
+pub fn linear(x: &Tensor, weight: &Tensor, bias: &Tensor, relu: bool) -> Result<Tensor> {
+    x.apply_op3(
+        weight,
+        bias,
+        Linear {
+            relu,
+            active: OnceLock::new(),
+        },
+    )
+}
+
+/// True if the fused [`linear`] applies: a 2-D input and the layer's tensors all contiguous
+/// f32 CPU tensors.
+pub fn linear_applies(x: &Tensor, weight: &Tensor, bias: &Tensor) -> bool {
+    x.rank() == 2 && [x, weight, bias].iter().all(|t| is_cpu_f32_contiguous(t))
+}
+
+struct Linear {
+    relu: bool,
+    /// `1(pre ≥ 0)` per output element, recorded by the forward pass for the backward pass.
+    active: OnceLock<Vec<bool>>,
+}
+
+impl candle_core::CustomOp3 for Linear {
+    fn name(&self) -> &'static str {
+        "reg-linear"
+    }
+
+    fn cpu_fwd(
+        &self,
+        s1: &CpuStorage,
+        l1: &Layout,
+        s2: &CpuStorage,
+        l2: &Layout,
+        s3: &CpuStorage,
+        l3: &Layout,
+    ) -> Result<(CpuStorage, Shape)> {
+        let (rows, inp) = l1.shape().dims2()?;
+        let (out, w_inp) = l2.shape().dims2()?;
+        if w_inp != inp || l3.shape().dims1()? != out {
+            candle_core::bail!(
+                "linear: input {:?}, weight {:?}, bias {:?}",
+                l1.shape(),
+                l2.shape(),
+                l3.shape()
+            );
+        }
+        // `x.matmul(&w.t())`: the same storage call with the same layouts.
+        let xw = s1.matmul(s2, (1, rows, out, inp), l1, &l2.transpose(0, 1)?)?;
+        let CpuStorage::F32(mut y) = xw else {
+            candle_core::bail!("linear: expected f32 tensors");
+        };
+        let b = contiguous_f32(s3, l3, "linear")?;
+        for row in y.chunks_exact_mut(out.max(1)) {
+            for (v, &b) in row.iter_mut().zip(b) {
+                *v += b;
+            }
+        }
+        if self.relu {
+            let active = y.iter().map(|&v| v >= 0.0).collect();
+            // A node runs its forward pass once; a second call would find the same values.
+            let _ = self.active.set(active);
+            for v in &mut y {
+                *v = v.max(0f32);
+            }
+        }
+        Ok((CpuStorage::F32(y), Shape::from((rows, out))))
+    }
+
+    fn bwd(
+        &self,
+        x: &Tensor,
+        weight: &Tensor,
+        _bias: &Tensor,
+        _res: &Tensor,
+        grad: &Tensor,
+    ) -> Result<(Option<Tensor>, Option<Tensor>, Option<Tensor>)> {
+        let grad = grad.contiguous()?;
+        let delta = if self.relu {
+            let Some(active) = self.active.get() else {
+                candle_core::bail!("linear backward: the forward pass did not run on the CPU");
+            };
+            grad.apply_op1_no_bwd(&MaskedGrad(active))?
+        } else {
+            grad
+        };
+        let grad_x = if x.track_op() {
+            Some(delta.matmul(weight)?)
+        } else {
+            None
+        };
+        let grad_w = x.t()?.matmul(&delta)?.t()?.contiguous()?;
+        let grad_b = delta.apply_op1_no_bwd(&ColumnSum)?;
+        Ok((grad_x, Some(grad_w), Some(grad_b)))
+    }
+}
+
+/// `grad · (1 if active else 0)` element by element, the ReLU backward of [`ReluGrad`].
+struct MaskedGrad<'a>(&'a [bool]);
+
+impl candle_core::CustomOp1 for MaskedGrad<'_> {
+    fn name(&self) -> &'static str {
+        "reg-masked-grad"
+    }
+
+    fn cpu_fwd(&self, storage: &CpuStorage, layout: &Layout) -> Result<(CpuStorage, Shape)> {
+        let grad = contiguous_f32(storage, layout, "linear backward")?;
+        if grad.len() != self.0.len() {
+            candle_core::bail!(
+                "linear backward: gradient {:?} for {} outputs",
+                layout.shape(),
+                self.0.len()
+            );
+        }
+        let out = grad
+            .iter()
+            .zip(self.0)
+            .map(|(&g, &a)| g * if a { 1.0 } else { 0.0 })
+            .collect();
+        Ok((CpuStorage::F32(out), layout.shape().clone()))
     }
 }

@@ -4,8 +4,8 @@
 use super::batch::Batch;
 use super::config::TrainConfig;
 use super::networks::gaussian_log_prob;
-use super::networks::Networks;
-use super::reg::{critic_and_polyak, grad_norm, scalar};
+use super::networks::{join, Networks};
+use super::reg::{critic_step, grad_norm, scalar};
 use super::{Optimizers, StepStats};
 use candle_core::{DType, Result, Tensor};
 
@@ -28,6 +28,10 @@ pub fn awr_weights(q: &Tensor, v: &Tensor, beta: f64, max_weight: f64) -> Result
 }
 
 /// One IQL step on `batch` (`step`: 0-based update index, for the cosine learning rate).
+///
+/// Independent work runs in parallel on the rayon pool ([`join`], the same results with any
+/// number of threads): the value step alongside the policy's and the online critics' forward
+/// passes, then the policy step alongside the critic step.
 pub fn update(
     nets: &Networks,
     opt: &mut Optimizers,
@@ -35,10 +39,28 @@ pub fn update(
     batch: &Batch,
     step: usize,
 ) -> Result<StepStats> {
+    let Optimizers {
+        actor: actor_opt,
+        value: value_opt,
+        critic: critic_opt,
+        fused,
+    } = opt;
     let q = nets.q_target_min(&batch.obs, &batch.act)?;
-    let v = nets.v(&batch.obs)?;
-    let l_v = expectile_loss(&q, &v, config.expectile)?;
-    opt.value.step(&l_v.backward()?)?;
+    // Neither the policy nor the online critics change before their own steps.
+    let (l_v, ((mean, log_std), q_online)) = join(
+        || {
+            let v = nets.v(&batch.obs)?;
+            let l_v = expectile_loss(&q, &v, config.expectile)?;
+            value_opt.step(&l_v.backward()?)?;
+            Ok(l_v)
+        },
+        || {
+            join(
+                || nets.actor.forward(&batch.obs),
+                || nets.q(&batch.obs, &batch.act),
+            )
+        },
+    )?;
 
     let b = batch.obs.dim(0)?;
     let v_both = nets
@@ -47,20 +69,32 @@ pub fn update(
     let v_new = v_both.narrow(0, 0, b)?;
     let v_next = v_both.narrow(0, b, b)?;
 
-    let w = awr_weights(&q, &v_new, config.beta, config.max_weight)?;
-    let (mean, log_std) = nets.actor.forward(&batch.obs)?;
-    let logp = gaussian_log_prob(&mean, &log_std, &batch.act)?;
-    let l_pi = w.mul(&logp)?.mean_all()?.neg()?;
-    let grads = l_pi.backward()?;
-    let g_norm = grad_norm(&grads, &nets.actor.named_vars())?;
-    let lr_policy = config.policy_lr_at(step);
-    opt.actor.lr = lr_policy;
-    opt.actor.step(&grads)?;
-
-    let critic_loss = critic_and_polyak(nets, opt, config, batch, &v_next)?;
+    let policy_step = || -> Result<_> {
+        let w = awr_weights(&q, &v_new, config.beta, config.max_weight)?;
+        let logp = gaussian_log_prob(&mean, &log_std, &batch.act)?;
+        let l_pi = w.mul(&logp)?.mean_all()?.neg()?;
+        let grads = l_pi.backward()?;
+        let g_norm = grad_norm(&grads, &nets.actor.named_vars())?;
+        let lr_policy = config.policy_lr_at(step);
+        actor_opt.lr = lr_policy;
+        actor_opt.step(&grads)?;
+        Ok((scalar(&l_pi)?, g_norm, lr_policy))
+    };
+    let critic = || {
+        critic_step(
+            nets,
+            critic_opt,
+            *fused,
+            config,
+            batch,
+            (&q_online.0, &q_online.1),
+            &v_next,
+        )
+    };
+    let ((policy_loss, g_norm, lr_policy), critic_loss) = join(policy_step, critic)?;
     Ok(StepStats {
         value_loss: Some(scalar(&l_v)?),
-        policy_loss: scalar(&l_pi)?,
+        policy_loss,
         critic_loss: Some(critic_loss),
         pg_loss: None,
         g_wbc_norm: Some(g_norm),
@@ -68,7 +102,7 @@ pub fn update(
         cos_wbc_pg: None,
         pos_weight_frac: None,
         lr_policy,
-        lr_value: opt.value.lr,
-        lr_critic: opt.critic.lr,
+        lr_value: value_opt.lr,
+        lr_critic: critic_opt.lr,
     })
 }

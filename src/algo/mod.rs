@@ -7,6 +7,7 @@
 //! - [`Learner`]: networks + optimizers + step + RNG, i.e. everything a checkpoint holds.
 //! - [`checkpoint`]: safetensors save/load with metadata; [`trainer`]: the training loop.
 //! - [`policy`]: the trained actor as a [`crate::policy::Policy`], [`load_policy`].
+//! - [`sac`], [`online`]: online SAC (`reg sac`): its update, and the env loop with replay.
 
 pub mod adam;
 pub mod batch;
@@ -16,8 +17,11 @@ pub mod config;
 pub mod fused;
 pub mod iql;
 pub mod networks;
+pub mod online;
 pub mod policy;
 pub mod reg;
+mod run_dir;
+pub mod sac;
 pub mod trainer;
 
 pub use checkpoint::{load_checkpoint, Checkpoint};
@@ -264,6 +268,14 @@ impl StatsAccumulator {
     }
 }
 
+/// The RNG of a run's random draws (minibatches, policy noise): `seed`'s stream 1, apart
+/// from the network initialisation's stream 0 of the same seed.
+pub(crate) fn training_rng(seed: u64) -> ChaCha8Rng {
+    let mut rng = ChaCha8Rng::seed_from_u64(seed);
+    rng.set_stream(1);
+    rng
+}
+
 impl Learner {
     /// A fresh learner: networks initialised from `config.seed`, zero Adam state, step 0.
     pub fn new(
@@ -275,9 +287,7 @@ impl Learner {
         config.validate()?;
         let nets = Networks::new(&config, obs_dim, act_dim, &device)?;
         let opt = Optimizers::new(&nets, &config)?;
-        // A stream apart from the initialisation's (which uses the seed's stream 0).
-        let mut rng = ChaCha8Rng::seed_from_u64(config.seed);
-        rng.set_stream(1);
+        let rng = training_rng(config.seed);
         Ok(Learner {
             config,
             obs_dim,
@@ -307,18 +317,15 @@ impl Learner {
         }
         let batch = Batch::sample(data, self.config.batch_size, &mut self.rng, &self.device)?;
         let c = &self.config;
-        let stats = match c.algo {
-            Algo::Reg => reg::update(
-                &self.nets,
-                &mut self.opt,
-                c,
-                &batch,
-                &mut self.rng,
-                self.step,
-            )?,
-            Algo::Iql => iql::update(&self.nets, &mut self.opt, c, &batch, self.step)?,
-            Algo::Bc => bc::update(&self.nets, &mut self.opt, c, &batch, self.step)?,
-        };
+        let (nets, opt, rng, step) = (&self.nets, &mut self.opt, &mut self.rng, self.step);
+        // The step runs on a thread of the rayon pool, so that the update's parallel parts
+        // and candle's matmuls split their work there directly instead of each handing it
+        // over from this thread and waiting to be woken (same ops, same results).
+        let stats = rayon::scope(|_| match c.algo {
+            Algo::Reg => reg::update(nets, opt, c, &batch, rng, step),
+            Algo::Iql => iql::update(nets, opt, c, &batch, step),
+            Algo::Bc => bc::update(nets, opt, c, &batch, step),
+        })?;
         self.step += 1;
         Ok(stats)
     }

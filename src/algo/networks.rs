@@ -91,8 +91,8 @@ pub struct Mlp {
     pub layers: Vec<Linear>,
     /// Hidden nonlinearity.
     pub activation: Activation,
-    /// Use the fused CPU bias kernel (default; identical results to candle's
-    /// `broadcast_add`, which `false` selects).
+    /// Use the fused CPU layer kernel [`super::fused::linear`] (default; identical results to
+    /// candle's matmul, `broadcast_add` and `relu`, which `false` selects).
     pub fused: bool,
 }
 
@@ -125,6 +125,16 @@ impl Mlp {
         let mut h = x.clone();
         let last = self.layers.len() - 1;
         for (i, layer) in self.layers.iter().enumerate() {
+            let (w, b) = (layer.weight.as_tensor(), layer.bias.as_tensor());
+            if self.fused && super::fused::linear_applies(&h, w, b) {
+                // One node per layer (same values and gradients as the unfused ops below).
+                let relu = i < last && self.activation == Activation::Relu;
+                h = super::fused::linear(&h, w, b, relu)?;
+                if i < last && self.activation == Activation::Swish {
+                    h = h.silu()?;
+                }
+                continue;
+            }
             h = layer.forward(&h, self.fused)?;
             if i < last {
                 h = match self.activation {
@@ -279,22 +289,40 @@ impl Networks {
         self.value.forward(obs)?.squeeze(1)
     }
 
-    /// `(Q1(s,a), Q2(s,a))`, each `(B,)`.
+    /// `(Q1(s,a), Q2(s,a))`, each `(B,)` (the two networks run in parallel).
     pub fn q(&self, obs: &Tensor, act: &Tensor) -> Result<(Tensor, Tensor)> {
         let sa = Tensor::cat(&[obs, act], 1)?;
-        Ok((
-            self.q1.forward(&sa)?.squeeze(1)?,
-            self.q2.forward(&sa)?.squeeze(1)?,
-        ))
+        join(
+            || self.q1.forward(&sa)?.squeeze(1),
+            || self.q2.forward(&sa)?.squeeze(1),
+        )
     }
 
-    /// `min(Q1', Q2')(s, a)` of the target critics, `(B,)`, detached from the graph.
+    /// `min(Q1', Q2')(s, a)` of the target critics, `(B,)`, detached from the graph (the two
+    /// networks run in parallel).
     pub fn q_target_min(&self, obs: &Tensor, act: &Tensor) -> Result<Tensor> {
         let sa = Tensor::cat(&[obs, act], 1)?;
-        let q1 = self.q1_target.forward(&sa)?.squeeze(1)?;
-        let q2 = self.q2_target.forward(&sa)?.squeeze(1)?;
+        let (q1, q2) = join(
+            || self.q1_target.forward(&sa)?.squeeze(1),
+            || self.q2_target.forward(&sa)?.squeeze(1),
+        )?;
         q1.minimum(&q2)?.detach().contiguous()
     }
+}
+
+/// Runs two independent computations on the rayon pool, in parallel where a thread is free
+/// (sequentially with one thread), and returns both results or the first error.
+///
+/// The update steps use it for work on disjoint networks (Q1 and Q2, the policy and the
+/// critics). Each side performs exactly the ops it would perform alone (candle's ops and
+/// its gemm calls give the same bits whatever thread runs them), so results do not depend
+/// on the number of threads.
+pub fn join<A: Send, B: Send>(
+    a: impl FnOnce() -> Result<A> + Send,
+    b: impl FnOnce() -> Result<B> + Send,
+) -> Result<(A, B)> {
+    let (a, b) = rayon::join(a, b);
+    Ok((a?, b?))
 }
 
 fn copy_mlp(src: &Mlp) -> Result<Mlp> {

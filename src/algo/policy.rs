@@ -68,6 +68,26 @@ impl Dense {
     }
 }
 
+/// The MLP's output for one observation: `layers` in order, `activation` after each but the
+/// last.
+fn mlp_forward(layers: &[Dense], activation: Activation, obs: &[f64]) -> Vec<f32> {
+    let mut h: Vec<f32> = obs.iter().map(|&x| x as f32).collect();
+    let last = layers.len() - 1;
+    for (i, l) in layers.iter().enumerate() {
+        h = l.forward(&h);
+        if i < last {
+            for v in &mut h {
+                *v = match activation {
+                    Activation::Relu => v.max(0.0),
+                    Activation::Swish => *v / (1.0 + (-*v).exp()),
+                };
+            }
+        }
+    }
+    debug_assert_eq!(h.len(), layers[last].out);
+    h
+}
+
 /// The Gaussian policy `N(tanh(MLP(s)), exp(log_std)²)`; its deterministic action is the
 /// mean `tanh(MLP(s))` clipped to [-1, 1].
 #[derive(Debug, Clone, PartialEq)]
@@ -175,21 +195,7 @@ impl GaussianPolicy {
 
     /// The Gaussian mean `tanh(MLP(obs))` for one observation.
     pub fn mean(&self, obs: &[f64]) -> Vec<f32> {
-        let mut h: Vec<f32> = obs.iter().map(|&x| x as f32).collect();
-        let last = self.layers.len() - 1;
-        for (i, l) in self.layers.iter().enumerate() {
-            let mut out = l.forward(&h);
-            if i < last {
-                for v in &mut out {
-                    *v = match self.activation {
-                        Activation::Relu => v.max(0.0),
-                        Activation::Swish => *v / (1.0 + (-*v).exp()),
-                    };
-                }
-            }
-            h = out;
-        }
-        debug_assert_eq!(h.len(), self.layers[last].out);
+        let h = mlp_forward(&self.layers, self.activation, obs);
         h.iter().map(|v| v.tanh()).collect()
     }
 }
@@ -234,11 +240,208 @@ impl Policy for GaussianPolicy {
     }
 }
 
-/// Loads the policy of a checkpoint written by `reg train` (`ckpt_*.safetensors`,
-/// `final.safetensors`). Errors name the file: missing, not a safetensors file, not a reg
-/// checkpoint, or tensors that do not fit the stored dims.
+/// Loads the policy of a checkpoint written by `reg train` or `reg sac`
+/// (`ckpt_*.safetensors`, `final.safetensors`). Errors name the file: missing, not a
+/// safetensors file, not a reg checkpoint, or tensors that do not fit the stored dims.
 pub fn load_policy(path: &Path) -> Result<Box<dyn Policy>, AlgoError> {
-    Ok(Box::new(checkpoint::load_gaussian_policy(path)?.1))
+    Ok(load_policy_with_header(path)?.1)
+}
+
+/// [`load_policy`] with the checkpoint's common metadata. Dispatches on the `algo` key:
+/// `sac` gives a [`TanhGaussianPolicy`], anything else the offline [`GaussianPolicy`].
+pub fn load_policy_with_header(
+    path: &Path,
+) -> Result<(checkpoint::CheckpointHeader, Box<dyn Policy>), AlgoError> {
+    let file = checkpoint::CheckpointFile::open(path)?;
+    let header = file.header()?;
+    if header.algo == super::sac::ALGO {
+        let policy = TanhGaussianPolicy::from_checkpoint(&file)?;
+        return Ok((header, Box::new(policy)));
+    }
+    drop(file);
+    Ok((header, Box::new(checkpoint::load_gaussian_policy(path)?.1)))
+}
+
+/// The SAC actor as a plain-Rust policy: `u ~ N(mean(s), exp(log_std(s))²)`, `a = tanh(u)`,
+/// with `[mean | raw_log_std] = MLP(s)` (ReLU) and `log_std` rescaled by tanh into
+/// `[log_std_min, log_std_max]` exactly as [`super::sac::SacActor`] does. Its deterministic
+/// action is `tanh(mean)`.
+#[derive(Debug, Clone, PartialEq)]
+pub struct TanhGaussianPolicy {
+    layers: Vec<Dense>,
+    log_std_min: f32,
+    log_std_max: f32,
+    obs_dim: usize,
+    act_dim: usize,
+    description: String,
+}
+
+impl TanhGaussianPolicy {
+    /// Builds the policy from its layers' `(weight out × in row-major, bias)`, input layer
+    /// first; the last layer must have `2 · act_dim` outputs. `description` goes into
+    /// dataset metadata.
+    pub fn new(
+        layers: Vec<(Vec<f32>, Vec<f32>)>,
+        obs_dim: usize,
+        act_dim: usize,
+        log_std_range: (f64, f64),
+        description: String,
+    ) -> Result<TanhGaussianPolicy, String> {
+        let mut dense = Vec::with_capacity(layers.len());
+        let mut inp = obs_dim;
+        for (i, (w, b)) in layers.into_iter().enumerate() {
+            let out = b.len();
+            if out == 0 || w.len() != out * inp {
+                return Err(format!(
+                    "actor layer {i}: weight has {} entries and bias {out}, expected {out}×{inp} and {out} > 0",
+                    w.len()
+                ));
+            }
+            dense.push(Dense::new(w, b, inp, out));
+            inp = out;
+        }
+        if dense.is_empty() || inp != 2 * act_dim {
+            return Err(format!(
+                "the actor's output layer has {inp} outputs, expected 2 × {act_dim} (mean and log_std)"
+            ));
+        }
+        Ok(TanhGaussianPolicy {
+            layers: dense,
+            log_std_min: log_std_range.0 as f32,
+            log_std_max: log_std_range.1 as f32,
+            obs_dim,
+            act_dim,
+            description,
+        })
+    }
+
+    /// Copies the weights of a training actor.
+    pub fn from_actor(
+        actor: &super::sac::SacActor,
+        obs_dim: usize,
+        description: String,
+    ) -> Result<TanhGaussianPolicy, AlgoError> {
+        let mut layers = Vec::new();
+        for l in &actor.net.layers {
+            layers.push((
+                l.weight.as_tensor().flatten_all()?.to_vec1::<f32>()?,
+                l.bias.as_tensor().to_vec1::<f32>()?,
+            ));
+        }
+        TanhGaussianPolicy::new(
+            layers,
+            obs_dim,
+            actor.act_dim,
+            (actor.log_std_min, actor.log_std_max),
+            description,
+        )
+        .map_err(AlgoError::Config)
+    }
+
+    /// The actor of a SAC checkpoint (tensors `actor.l<i>.{weight,bias}`, shapes from the
+    /// stored `hyperparameters`).
+    pub fn from_checkpoint(
+        file: &checkpoint::CheckpointFile,
+    ) -> Result<TanhGaussianPolicy, AlgoError> {
+        let err = |message: String| AlgoError::Checkpoint {
+            path: file.path().to_path_buf(),
+            message,
+        };
+        let header = file.header()?;
+        let config: super::sac::SacConfig = file.parse("hyperparameters")?;
+        let mut layers = Vec::new();
+        let mut expect_in = header.obs_dim;
+        for i in 0..=config.hidden.len() {
+            let expect_out = config.hidden.get(i).copied().unwrap_or(2 * header.act_dim);
+            let (ws, w) = file.tensor(&format!("actor.l{i}.weight"))?;
+            let (bs, b) = file.tensor(&format!("actor.l{i}.bias"))?;
+            if ws != [expect_out, expect_in] || bs != [expect_out] {
+                return Err(err(format!(
+                    "actor.l{i}.weight has shape {ws:?} and actor.l{i}.bias {bs:?}, expected [{expect_out}, {expect_in}] and [{expect_out}]"
+                )));
+            }
+            layers.push((w, b));
+            expect_in = expect_out;
+        }
+        let description = format!(
+            "sac tanh-gaussian policy, hidden {:?} Relu, trained online on {} ({} env steps)",
+            config.hidden, header.env, header.step
+        );
+        TanhGaussianPolicy::new(
+            layers,
+            header.obs_dim,
+            header.act_dim,
+            (config.log_std_min, config.log_std_max),
+            description,
+        )
+        .map_err(err)
+    }
+
+    /// `(mean, log_std)` of the pre-tanh Gaussian for one observation.
+    pub fn mean_log_std(&self, obs: &[f64]) -> (Vec<f32>, Vec<f32>) {
+        let mut h = mlp_forward(&self.layers, Activation::Relu, obs);
+        let half_range = 0.5 * (self.log_std_max - self.log_std_min);
+        let log_std = h[self.act_dim..]
+            .iter()
+            .map(|&r| r.tanh() * half_range + (self.log_std_min + half_range))
+            .collect();
+        h.truncate(self.act_dim);
+        (h, log_std)
+    }
+}
+
+/// Draws `a = tanh(mean + exp(log_std) · z)`, `z ~ N(0, I)`, and its log-density
+/// `Σ [log N(u; mean, std) − log(1 − tanh(u)²)]` (the tanh change of variables, evaluated
+/// stably as `2 (ln 2 − u − softplus(−2u))`).
+pub fn sample_tanh_gaussian(mean: &[f32], log_std: &[f32], rng: &mut ChaCha8Rng) -> ActionSample {
+    let mut action = Vec::with_capacity(mean.len());
+    let mut log_prob = 0f64;
+    for (&m, &ls) in mean.iter().zip(log_std) {
+        let z: f64 = StandardNormal.sample(&mut *rng);
+        let (m, ls) = (m as f64, ls as f64);
+        let u = m + ls.exp() * z;
+        log_prob += -0.5 * z * z - ls - 0.5 * (2.0 * std::f64::consts::PI).ln();
+        log_prob -= log_one_minus_tanh_sq(u);
+        action.push(u.tanh().clamp(-1.0, 1.0));
+    }
+    ActionSample { action, log_prob }
+}
+
+/// `log(1 − tanh(u)²)` as `2 (ln 2 − u − softplus(−2u))`.
+pub fn log_one_minus_tanh_sq(u: f64) -> f64 {
+    let x = -2.0 * u;
+    let softplus = x.max(0.0) + (-x.abs()).exp().ln_1p();
+    2.0 * (std::f64::consts::LN_2 - u - softplus)
+}
+
+impl Policy for TanhGaussianPolicy {
+    fn obs_dim(&self) -> usize {
+        self.obs_dim
+    }
+
+    fn act_dim(&self) -> usize {
+        self.act_dim
+    }
+
+    fn act_deterministic(&self, obs: &[f64]) -> Vec<Vec<f64>> {
+        obs.chunks_exact(self.obs_dim.max(1))
+            .map(|row| {
+                let (mean, _) = self.mean_log_std(row);
+                mean.iter().map(|&m| (m as f64).tanh()).collect()
+            })
+            .collect()
+    }
+
+    /// `a = tanh(u)`, `u ~ N(mean, std²)`; `log_prob` is the density of `a` itself (the
+    /// Gaussian density of `u` with the tanh correction).
+    fn sample(&self, obs: &[f64], rng: &mut ChaCha8Rng) -> ActionSample {
+        let (mean, log_std) = self.mean_log_std(obs);
+        sample_tanh_gaussian(&mean, &log_std, rng)
+    }
+
+    fn describe(&self) -> String {
+        self.description.clone()
+    }
 }
 
 #[cfg(test)]

@@ -9,9 +9,10 @@
 //!
 //! The critic step and Polyak averaging are shared with IQL.
 
+use super::adam::Adam;
 use super::batch::{standard_normal, Batch};
 use super::config::{PgBaseline, TrainConfig};
-use super::networks::{gaussian_log_prob, polyak, polyak_reference, Networks};
+use super::networks::{gaussian_log_prob, join, polyak, polyak_reference, Networks};
 use super::{Optimizers, StepStats};
 use candle_core::{backprop::GradStore, Result, Tensor, Var};
 use rand_chacha::ChaCha8Rng;
@@ -49,11 +50,43 @@ pub fn critic_and_polyak(
     batch: &Batch,
     v_next: &Tensor,
 ) -> Result<f64> {
-    let y = critic_target(&batch.rew, &batch.done, v_next, config.gamma)?;
     let (q1, q2) = nets.q(&batch.obs, &batch.act)?;
-    let loss = critic_loss(&q1, &q2, &y)?;
-    opt.critic.step(&loss.backward()?)?;
-    let polyak = if opt.fused { polyak } else { polyak_reference };
+    critic_step(
+        nets,
+        &mut opt.critic,
+        opt.fused,
+        config,
+        batch,
+        (&q1, &q2),
+        v_next,
+    )
+}
+
+/// Steps 3 and 4 on the online critics' outputs `q = (Q1(s,a), Q2(s,a))` (computed
+/// beforehand, so that callers can overlap that forward pass with other work): one Adam step
+/// of `critic_opt` on `L_Q` toward `y` built from `v_next`, then Polyak averaging of both
+/// targets (`fused`: the in-place kernel). Returns `L_Q`.
+pub fn critic_step(
+    nets: &Networks,
+    critic_opt: &mut Adam,
+    fused: bool,
+    config: &TrainConfig,
+    batch: &Batch,
+    (q1, q2): (&Tensor, &Tensor),
+    v_next: &Tensor,
+) -> Result<f64> {
+    let y = critic_target(&batch.rew, &batch.done, v_next, config.gamma)?;
+    let loss = critic_loss(q1, q2, &y)?;
+    // Q1's parameters reach L_Q only through its own term `mean((q1 − y)²)`, whose backward
+    // pass performs the very ops the backward of L_Q performs for them (likewise Q2): the two
+    // gradients are computed apart, in parallel, with the same bits.
+    let (mut grads, grads_q2) = join(
+        || q1.sub(&y)?.sqr()?.mean_all()?.backward(),
+        || q2.sub(&y)?.sqr()?.mean_all()?.backward(),
+    )?;
+    grads.extend(grads_q2)?;
+    critic_opt.step(&grads)?;
+    let polyak = if fused { polyak } else { polyak_reference };
     polyak(&nets.q1, &nets.q1_target, config.tau)?;
     polyak(&nets.q2, &nets.q2_target, config.tau)?;
     scalar(&loss)
@@ -135,6 +168,11 @@ pub(crate) fn scalar(t: &Tensor) -> Result<f64> {
 
 /// One full REG step on `batch` (`step` is the 0-based index of this update; it sets the
 /// policy's cosine learning rate). `rng` draws the policy samples `ã`.
+///
+/// Independent work runs in parallel on the rayon pool ([`join`]): Q1 and Q2 (online and
+/// target), the value step and the online critics' forward pass, and finally the policy step
+/// and the critic step. Every quantity is computed by the same ops as in the sequential
+/// order of Algorithm 1, so the results are the same with any number of threads.
 pub fn update(
     nets: &Networks,
     opt: &mut Optimizers,
@@ -167,10 +205,24 @@ pub fn update(
         }
     };
 
-    // 1. Value: q = min(Q1', Q2')(s, a).
-    let v = nets.v(&batch.obs)?;
-    let l_v = value_loss(&q, &v, config.alpha)?;
-    opt.value.step(&l_v.backward()?)?;
+    let Optimizers {
+        actor: actor_opt,
+        value: value_opt,
+        critic: critic_opt,
+        fused,
+    } = opt;
+
+    // 1. Value: q = min(Q1', Q2')(s, a); alongside, the online critics' forward pass for
+    // step 3 (their parameters change only there).
+    let (l_v, q_online) = join(
+        || {
+            let v = nets.v(&batch.obs)?;
+            let l_v = value_loss(&q, &v, config.alpha)?;
+            value_opt.step(&l_v.backward()?)?;
+            Ok(l_v)
+        },
+        || nets.q(&batch.obs, &batch.act),
+    )?;
 
     // V(s) for the weights and V(s') for the critic target, with the updated V, in one pass.
     let v_both = nets
@@ -179,46 +231,74 @@ pub fn update(
     let v_new = v_both.narrow(0, 0, b)?;
     let v_next = v_both.narrow(0, b, b)?;
 
-    // 2. Policy: WBC, plus the orthogonal part of the policy gradient when λ > 0.
-    let w = wbc_weights(&q, &v_new, config.max_weight)?;
-    let pos_weight_frac = scalar(&w.gt(0.0)?.to_dtype(candle_core::DType::F32)?.mean_all()?)?;
-    let logp = gaussian_log_prob(&mean, &log_std, &batch.act)?;
-    let l_wbc = w.mul(&logp)?.mean_all()?.neg()?;
-    let mut grads = l_wbc.backward()?;
-    let actor_vars = nets.actor.named_vars();
-    let (g_wbc_norm, g_pg_norm, cos, pg_loss) = match (sample, q_pi) {
-        // λ = 0: plain WBC, no policy-gradient work at all.
-        (None, _) | (_, None) => (grad_norm(&grads, &actor_vars)?, None, None, None),
-        (Some(sample), Some(q_pi)) => {
-            let adv = match config.pg_baseline {
-                PgBaseline::Value => q_pi.sub(&v_new)?,
-                PgBaseline::None => q_pi,
-            };
-            let logp_pi = gaussian_log_prob(&mean, &log_std, &sample)?;
-            let l_pg = adv.mul(&logp_pi)?.mean_all()?.neg()?;
-            let grads_pg = l_pg.backward()?;
-            let g_wbc = flatten_grads(&grads, &actor_vars)?;
-            let g_pg = flatten_grads(&grads_pg, &actor_vars)?;
-            let (g, stats) = opg_combine(&g_wbc, &g_pg, config.lambda);
-            unflatten_grads(&g, &actor_vars, &mut grads)?;
-            (
-                stats.g_wbc_norm,
-                Some(stats.g_pg_norm),
-                Some(stats.cos),
-                Some(scalar(&l_pg)?),
-            )
-        }
+    // 2. Policy: WBC, plus the orthogonal part of the policy gradient when λ > 0; in
+    // parallel with 3-4, the critic step toward r + γ(1 − done)V(s') and Polyak (the two
+    // touch disjoint parameters).
+    let policy_step = || -> Result<_> {
+        let w = wbc_weights(&q, &v_new, config.max_weight)?;
+        let pos_weight_frac = scalar(&w.gt(0.0)?.to_dtype(candle_core::DType::F32)?.mean_all()?)?;
+        let logp = gaussian_log_prob(&mean, &log_std, &batch.act)?;
+        let l_wbc = w.mul(&logp)?.mean_all()?.neg()?;
+        let actor_vars = nets.actor.named_vars();
+        let (grads, g_wbc_norm, g_pg_norm, cos, pg_loss) = match (&sample, &q_pi) {
+            // λ = 0: plain WBC, no policy-gradient work at all.
+            (None, _) | (_, None) => {
+                let grads = l_wbc.backward()?;
+                let norm = grad_norm(&grads, &actor_vars)?;
+                (grads, norm, None, None, None)
+            }
+            (Some(sample), Some(q_pi)) => {
+                let adv = match config.pg_baseline {
+                    PgBaseline::Value => q_pi.sub(&v_new)?,
+                    PgBaseline::None => q_pi.clone(),
+                };
+                let logp_pi = gaussian_log_prob(&mean, &log_std, sample)?;
+                let l_pg = adv.mul(&logp_pi)?.mean_all()?.neg()?;
+                // Two backward passes over the same (read-only) forward graph.
+                let (mut grads, grads_pg) = join(|| l_wbc.backward(), || l_pg.backward())?;
+                let g_wbc = flatten_grads(&grads, &actor_vars)?;
+                let g_pg = flatten_grads(&grads_pg, &actor_vars)?;
+                let (g, stats) = opg_combine(&g_wbc, &g_pg, config.lambda);
+                unflatten_grads(&g, &actor_vars, &mut grads)?;
+                (
+                    grads,
+                    stats.g_wbc_norm,
+                    Some(stats.g_pg_norm),
+                    Some(stats.cos),
+                    Some(scalar(&l_pg)?),
+                )
+            }
+        };
+        let lr_policy = config.policy_lr_at(step);
+        actor_opt.lr = lr_policy;
+        actor_opt.step(&grads)?;
+        Ok((
+            scalar(&l_wbc)?,
+            g_wbc_norm,
+            g_pg_norm,
+            cos,
+            pg_loss,
+            pos_weight_frac,
+            lr_policy,
+        ))
     };
-    let lr_policy = config.policy_lr_at(step);
-    opt.actor.lr = lr_policy;
-    opt.actor.step(&grads)?;
-
-    // 3-4. Critic toward r + γ(1 − done)V(s'), then Polyak.
-    let critic_loss = critic_and_polyak(nets, opt, config, batch, &v_next)?;
+    let critic = || {
+        critic_step(
+            nets,
+            critic_opt,
+            *fused,
+            config,
+            batch,
+            (&q_online.0, &q_online.1),
+            &v_next,
+        )
+    };
+    let (policy, critic_loss) = join(policy_step, critic)?;
+    let (policy_loss, g_wbc_norm, g_pg_norm, cos, pg_loss, pos_weight_frac, lr_policy) = policy;
 
     Ok(StepStats {
         value_loss: Some(scalar(&l_v)?),
-        policy_loss: scalar(&l_wbc)?,
+        policy_loss,
         critic_loss: Some(critic_loss),
         pg_loss,
         g_wbc_norm: Some(g_wbc_norm),
@@ -226,7 +306,7 @@ pub fn update(
         cos_wbc_pg: cos,
         pos_weight_frac: Some(pos_weight_frac),
         lr_policy,
-        lr_value: opt.value.lr,
-        lr_critic: opt.critic.lr,
+        lr_value: value_opt.lr,
+        lr_critic: critic_opt.lr,
     })
 }

@@ -6,16 +6,16 @@
 //! evaluation), `ckpt_<step>.safetensors`, `final.safetensors`.
 
 use super::checkpoint::{self, load_checkpoint};
+use super::run_dir::{self, config_diff, fmt_mean, Interval, JsonlLog};
 use super::{AlgoError, Learner, StatsAccumulator, TrainConfig};
 use crate::data::Transitions;
 use crate::eval::{self, EvalOptions, EvalReport};
 use candle_core::Device;
-use indicatif::{ProgressBar, ProgressStyle};
 use serde_json::{json, Value};
 use sha2::{Digest, Sha256};
-use std::io::Write;
-use std::path::{Path, PathBuf};
-use std::time::Instant;
+use std::path::PathBuf;
+
+pub use super::run_dir::{checkpoint_path, latest_checkpoint};
 
 /// How to run the loop (everything that is not a hyperparameter).
 #[derive(Debug, Clone, PartialEq)]
@@ -60,90 +60,6 @@ pub fn transitions_sha256(data: &Transitions) -> String {
         }
     }
     h.finalize().iter().map(|b| format!("{b:02x}")).collect()
-}
-
-/// Path of the checkpoint written after `step` updates.
-pub fn checkpoint_path(out: &Path, step: usize) -> PathBuf {
-    out.join(format!("ckpt_{step}.safetensors"))
-}
-
-/// The newest checkpoint in `out` (`final.safetensors` first, else the highest
-/// `ckpt_<step>.safetensors`), if any.
-pub fn latest_checkpoint(out: &Path) -> Result<Option<PathBuf>, AlgoError> {
-    let fin = out.join("final.safetensors");
-    if fin.is_file() {
-        return Ok(Some(fin));
-    }
-    let entries = match std::fs::read_dir(out) {
-        Ok(e) => e,
-        Err(e) if e.kind() == std::io::ErrorKind::NotFound => return Ok(None),
-        Err(source) => {
-            return Err(AlgoError::Io {
-                path: out.to_path_buf(),
-                source,
-            })
-        }
-    };
-    let mut best: Option<(usize, PathBuf)> = None;
-    for entry in entries.flatten() {
-        let name = entry.file_name().to_string_lossy().into_owned();
-        let step = name
-            .strip_prefix("ckpt_")
-            .and_then(|s| s.strip_suffix(".safetensors"))
-            .and_then(|s| s.parse::<usize>().ok());
-        if let Some(step) = step {
-            if best.as_ref().is_none_or(|(b, _)| step > *b) {
-                best = Some((step, entry.path()));
-            }
-        }
-    }
-    Ok(best.map(|(_, p)| p))
-}
-
-fn io_err(path: &Path) -> impl FnOnce(std::io::Error) -> AlgoError + '_ {
-    move |source| AlgoError::Io {
-        path: path.to_path_buf(),
-        source,
-    }
-}
-
-/// The `config.json` keys in which `a` and `b` differ.
-fn config_diff(a: &TrainConfig, b: &TrainConfig) -> Vec<String> {
-    let (Ok(Value::Object(a)), Ok(Value::Object(b))) =
-        (serde_json::to_value(a), serde_json::to_value(b))
-    else {
-        return vec!["<unserializable>".into()];
-    };
-    a.iter()
-        .filter(|(k, v)| b.get(*k) != Some(v))
-        .map(|(k, v)| {
-            format!(
-                "{k} (checkpoint {}, now {})",
-                v,
-                b.get(k).unwrap_or(&Value::Null)
-            )
-        })
-        .collect()
-}
-
-/// Keeps the log lines of steps `<= step` (a resumed run rewrites what follows).
-fn truncate_log(log: &Path, step: usize) -> Result<(), AlgoError> {
-    let text = match std::fs::read_to_string(log) {
-        Ok(t) => t,
-        Err(e) if e.kind() == std::io::ErrorKind::NotFound => return Ok(()),
-        Err(e) => return Err(io_err(log)(e)),
-    };
-    let mut kept = String::new();
-    for line in text.lines() {
-        let line_step = serde_json::from_str::<Value>(line)
-            .ok()
-            .and_then(|v| v.get("step").and_then(Value::as_u64));
-        if matches!(line_step, Some(s) if s as usize <= step) {
-            kept.push_str(line);
-            kept.push('\n');
-        }
-    }
-    checkpoint::write_atomic(log, kept.as_bytes())
 }
 
 /// The JSON line of one log interval.
@@ -198,6 +114,17 @@ pub fn train(
     data: &Transitions,
     opts: &TrainOptions,
 ) -> Result<TrainSummary, AlgoError> {
+    train_on(config, data, opts, &Device::Cpu)
+}
+
+/// [`train`] with the networks on `device` (`reg train --device`, see
+/// [`super::parse_device`]); the run directory and its checkpoints look the same.
+pub fn train_on(
+    config: TrainConfig,
+    data: &Transitions,
+    opts: &TrainOptions,
+    device: &Device,
+) -> Result<TrainSummary, AlgoError> {
     config.validate()?;
     let data_err = |message: String| AlgoError::Data {
         dataset: config.dataset.clone(),
@@ -220,14 +147,12 @@ pub fn train(
     drop(env);
     let sha = transitions_sha256(data);
     let out = &opts.out;
-    std::fs::create_dir_all(out).map_err(io_err(out))?;
-    let log_path = out.join("log.jsonl");
-    let device = Device::Cpu;
+    let device = device.clone();
 
-    let (mut learner, mut acc, resumed_from) = match latest_checkpoint(out)? {
-        Some(path) if opts.resume => {
+    let (mut learner, mut acc, resumed_from) = match run_dir::start(out, opts.resume)? {
+        Some(path) => {
             let ck = load_checkpoint(&path, &device)?;
-            let diff = config_diff(&ck.info.config, &config);
+            let diff = config_diff(&ck.info.config, &config, &[]);
             if !diff.is_empty() {
                 return Err(AlgoError::RunDir {
                     path: path.clone(),
@@ -246,57 +171,18 @@ pub fn train(
                     ),
                 });
             }
-            truncate_log(&log_path, ck.learner.step)?;
+            run_dir::truncate_log(out, ck.learner.step)?;
             let from = ck.learner.step;
             (ck.learner, ck.log_acc, Some(from))
         }
-        Some(path) => {
-            return Err(AlgoError::RunDir {
-                path: out.clone(),
-                message: format!(
-                "already holds a run ({}); pass --resume to continue it or choose another --out",
-                path.display()
-            ),
-            })
-        }
         None => {
-            if !opts.resume && log_path.exists() {
-                return Err(AlgoError::RunDir {
-                    path: out.clone(),
-                    message: "already holds a log.jsonl; pass --resume to continue the run or choose another --out".into(),
-                });
-            }
-            std::fs::remove_file(&log_path).ok();
             let learner = Learner::new(config.clone(), data.obs_dim, data.act_dim, device)?;
             (learner, StatsAccumulator::default(), None)
         }
     };
-    let cfg_json =
-        serde_json::to_string_pretty(&config).map_err(|e| AlgoError::Config(e.to_string()))?;
-    checkpoint::write_atomic(&out.join("config.json"), cfg_json.as_bytes())?;
-
-    let mut log = std::fs::OpenOptions::new()
-        .create(true)
-        .append(true)
-        .open(&log_path)
-        .map_err(io_err(&log_path))?;
-    let mut write_line =
-        |v: &Value| -> Result<(), AlgoError> { writeln!(log, "{v}").map_err(io_err(&log_path)) };
-
-    let bar = if opts.progress {
-        let b = ProgressBar::new(config.steps as u64);
-        b.set_style(
-            ProgressStyle::with_template(
-                "{elapsed_precise} [{wide_bar}] {pos}/{len} {per_sec} ETA {eta} {msg}",
-            )
-            .unwrap_or_else(|_| ProgressStyle::default_bar()),
-        );
-        b.set_position(learner.step as u64);
-        b.reset_eta();
-        b
-    } else {
-        ProgressBar::hidden()
-    };
+    run_dir::write_config(out, &config)?;
+    let mut log = JsonlLog::open(out)?;
+    let bar = run_dir::progress_bar(opts.progress, config.steps, learner.step);
 
     let steps = config.steps;
     let eval_opts = EvalOptions {
@@ -309,39 +195,30 @@ pub fn train(
         Ok(eval::evaluate(&config.env, &policy, &eval_opts)?)
     };
     let mut final_eval = None;
-    let mut interval_start = Instant::now();
-    let mut interval_steps = 0usize;
+    let mut interval = Interval::new();
     let mut last_eval_msg = String::new();
     while learner.step < steps {
         let stats = learner.update(data)?;
         acc.add(&stats);
-        interval_steps += 1;
+        interval.tick();
         bar.inc(1);
         let step = learner.step;
         if step % config.log_every == 0 || step == steps {
-            let secs = interval_start.elapsed().as_secs_f64();
-            let rate = if secs > 0.0 {
-                interval_steps as f64 / secs
-            } else {
-                0.0
-            };
-            write_line(&train_record(step, &acc, &stats, rate))?;
-            let fmt = |v: Option<f64>| v.map_or("-".to_string(), |v| format!("{v:.3}"));
+            log.write(&train_record(step, &acc, &stats, interval.rate()))?;
             bar.set_message(format!(
                 "V {} π {} Q {}{}",
-                fmt(acc.mean(0)),
-                fmt(acc.mean(1)),
-                fmt(acc.mean(2)),
+                fmt_mean(acc.mean(0)),
+                fmt_mean(acc.mean(1)),
+                fmt_mean(acc.mean(2)),
                 last_eval_msg
             ));
             acc = StatsAccumulator::default();
-            interval_start = Instant::now();
-            interval_steps = 0;
+            interval.reset();
         }
         let eval_due = (config.eval_every > 0 && step % config.eval_every == 0) || step == steps;
         if eval_due && config.eval_episodes > 0 {
             let report = evaluate(&learner)?;
-            write_line(&eval_record(step, &report))?;
+            log.write(&eval_record(step, &report))?;
             last_eval_msg = match report.score_mean {
                 Some(s) => format!(" | score {s:.1}"),
                 None => format!(" | return {:.1}", report.return_mean),

@@ -5,6 +5,10 @@
 //! the step, `next_observations[t]` the one after; `timeouts[t] = (t + 1 == max_steps)`, else
 //! `terminals[t] = terminated` (never both); after either the env is reset (`reset(None)`:
 //! the seeded RNG continues). AntMaze adds `infos/goal` (the episode's goal).
+//!
+//! Actions are drawn with [`Policy::sample`] (the stochastic policy, as D4RL's generation
+//! did) unless [`CollectConfig::deterministic`] asks for [`Policy::act_deterministic`];
+//! `metadata/deterministic` records which (0 or 1).
 
 use super::{DataError, DatasetWriter, MetaValue};
 use crate::envs::Env;
@@ -31,6 +35,9 @@ pub struct CollectConfig {
     pub noise: f64,
     /// `metadata/algorithm`.
     pub algorithm: String,
+    /// Act with the policy's deterministic action instead of sampling it. The Dirac policy
+    /// has no density, so `infos/action_log_probs` is NaN in such a file.
+    pub deterministic: bool,
 }
 
 /// What a collection produced.
@@ -95,6 +102,19 @@ pub fn collect(
     env: &mut dyn Env,
     policy: &dyn Policy,
     cfg: &CollectConfig,
+    out: &Path,
+    progress: &mut dyn FnMut(usize),
+) -> Result<CollectStats, DataError> {
+    collect_with_metadata(env, policy, cfg, &[], out, progress)
+}
+
+/// [`collect`], also writing `extra` metadata (e.g. the dataset recipe's provenance) next to
+/// the keys collection always writes.
+pub fn collect_with_metadata(
+    env: &mut dyn Env,
+    policy: &dyn Policy,
+    cfg: &CollectConfig,
+    extra: &[(String, MetaValue)],
     out: &Path,
     progress: &mut dyn FnMut(usize),
 ) -> Result<CollectStats, DataError> {
@@ -168,8 +188,13 @@ pub fn collect(
         cfg.steps.is_some_and(|n| s.steps >= n) || cfg.episodes.is_some_and(|k| s.episodes >= k)
     };
     while !done(&stats) {
-        let sample = policy.sample(&obs, &mut rng);
-        let mut action = sample.action;
+        let (mut action, log_prob) = if cfg.deterministic {
+            let mut rows = policy.act_deterministic(&obs);
+            (rows.pop().unwrap_or_default(), f64::NAN)
+        } else {
+            let s = policy.sample(&obs, &mut rng);
+            (s.action, s.log_prob)
+        };
         if let Some(noise) = &noise {
             for a in &mut action {
                 *a = (*a + noise.sample(&mut rng)).clamp(-1.0, 1.0);
@@ -190,7 +215,7 @@ pub fn collect(
         block.rew.push(step.reward as f32);
         block.term.push(terminal);
         block.tout.push(timeout);
-        block.logp.push(sample.log_prob as f32);
+        block.logp.push(log_prob as f32);
         ret += step.reward;
         stats.steps += 1;
         stats.terminals += usize::from(terminal);
@@ -218,6 +243,10 @@ pub fn collect(
         ("metadata/seed", MetaValue::Int(cfg.seed as i64)),
         ("metadata/noise", MetaValue::Float(cfg.noise)),
         (
+            "metadata/deterministic",
+            MetaValue::Int(i64::from(cfg.deterministic)),
+        ),
+        (
             "metadata/max_episode_steps",
             MetaValue::Int(max_steps as i64),
         ),
@@ -227,6 +256,9 @@ pub fn collect(
         ),
     ];
     for (k, v) in &meta {
+        w.set_meta(k, v)?;
+    }
+    for (k, v) in extra {
         w.set_meta(k, v)?;
     }
     w.finish()?;

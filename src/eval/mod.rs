@@ -270,7 +270,7 @@ pub fn evaluate_checkpoint(
     opts: &EvalOptions,
 ) -> Result<EvalReport, CheckpointEvalError> {
     let canonical = canonical_env(env)?;
-    let (info, policy) = crate::algo::checkpoint::load_gaussian_policy(ckpt)?;
+    let (info, policy) = crate::algo::policy::load_policy_with_header(ckpt)?;
     let family = |s: &str| s.strip_suffix("-v0").unwrap_or(s).to_string();
     let mismatch = |message: String| CheckpointEvalError::Mismatch {
         path: ckpt.to_path_buf(),
@@ -293,5 +293,5 @@ pub fn evaluate_checkpoint(
         )));
     }
     drop(probe);
-    Ok(evaluate(env, &policy, opts)?)
+    Ok(evaluate(env, policy.as_ref(), opts)?)
 }

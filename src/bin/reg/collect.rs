@@ -30,6 +30,10 @@ pub struct Args {
     /// Standard deviation of Gaussian noise added to each action (then clipped to [-1, 1]).
     #[arg(long, default_value_t = 0.0)]
     noise: f64,
+    /// Act with the policy's deterministic (mean) action. The default samples from the
+    /// stochastic policy, as D4RL's generation did. Recorded as `metadata/deterministic`.
+    #[arg(long)]
+    deterministic: bool,
     /// No progress bar.
     #[arg(long)]
     quiet: bool,
@@ -48,14 +52,14 @@ fn load_policy(
     }
     let policy = reg::algo::load_policy(std::path::Path::new(spec))
         .with_context(|| format!("--policy {spec}: loading the checkpoint"))?;
-    // The policy trait does not expose its observation width: the checkpoint's metadata does.
-    let info = reg::algo::checkpoint::read_info(std::path::Path::new(spec))
-        .with_context(|| format!("--policy {spec}: reading the checkpoint metadata"))?;
-    if info.obs_dim != obs_dim || policy.act_dim() != act_dim {
+    if policy.obs_dim() != obs_dim || policy.act_dim() != act_dim {
+        // The trainer's metadata names the env the checkpoint was made for, when it has it.
+        let trained_for = reg::algo::checkpoint::read_info(std::path::Path::new(spec))
+            .map(|info| format!(" (trained for env {})", info.env))
+            .unwrap_or_default();
         anyhow::bail!(
-            "--policy {spec}: the checkpoint (trained for env {}) has observation/action widths {}/{}, this env needs {obs_dim}/{act_dim}",
-            info.env,
-            info.obs_dim,
+            "--policy {spec}: the checkpoint{trained_for} has observation/action widths {}/{}, this env needs {obs_dim}/{act_dim}",
+            policy.obs_dim(),
             policy.act_dim()
         );
     }
@@ -85,6 +89,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         seed: args.seed,
         noise: args.noise,
         algorithm,
+        deterministic: args.deterministic,
     };
     let bar = if args.quiet {
         ProgressBar::hidden()

@@ -1,7 +1,7 @@
 //! `reg dataset`: inspect (`info`) or stitch (`concat`) D4RL-layout HDF5 datasets.
 
 use anyhow::Context;
-use reg::data::{hdf5io, Dataset, ReadOptions};
+use reg::data::{hdf5io, Dataset, ReadOptions, Summary};
 use std::path::PathBuf;
 
 /// Arguments of `reg dataset`.
@@ -96,7 +96,6 @@ fn info(file: PathBuf, json: bool, env: Option<String>, preprocess: bool) -> any
         println!("{}", serde_json::to_string_pretty(&v)?);
         return Ok(());
     }
-    let opt = |x: Option<f64>| x.map_or("-".to_string(), |v| format!("{v:.3}"));
     println!("file          {}", s.file);
     println!(
         "env           {}",
@@ -125,18 +124,7 @@ fn info(file: PathBuf, json: bool, env: Option<String>, preprocess: bool) -> any
             "absent"
         }
     );
-    println!(
-        "return        min {}  mean {}  max {}",
-        opt(s.return_min),
-        opt(s.return_mean),
-        opt(s.return_max)
-    );
-    if let Some(n) = &s.normalized {
-        println!(
-            "normalized    min {:.2}  mean {:.2}  max {:.2}",
-            n.min, n.mean, n.max
-        );
-    }
+    print_returns(&s, 13, (3, 2));
     if !s.info_keys.is_empty() {
         println!("infos         {}", s.info_keys.join(", "));
     }
@@ -150,6 +138,27 @@ fn info(file: PathBuf, json: bool, env: Option<String>, preprocess: bool) -> any
         println!("{k:<32} {v}");
     }
     Ok(())
+}
+
+/// Prints the `return` and (where known) `normalized` lines of a summary: labels padded to
+/// `label_width`, then min/mean/max with `decimals.0` (returns) and `decimals.1`
+/// (normalized scores) decimals; `-` for a missing return.
+pub(crate) fn print_returns(s: &Summary, label_width: usize, decimals: (usize, usize)) {
+    let (rd, nd) = decimals;
+    let opt = |x: Option<f64>| x.map_or("-".to_string(), |v| format!("{v:.rd$}"));
+    println!(
+        "{:<label_width$} min {}  mean {}  max {}",
+        "return",
+        opt(s.return_min),
+        opt(s.return_mean),
+        opt(s.return_max)
+    );
+    if let Some(n) = &s.normalized {
+        println!(
+            "{:<label_width$} min {:.nd$}  mean {:.nd$}  max {:.nd$}",
+            "normalized", n.min, n.mean, n.max
+        );
+    }
 }
 
 fn concat(a: PathBuf, b: PathBuf, out: PathBuf) -> anyhow::Result<()> {

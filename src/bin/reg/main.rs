@@ -5,9 +5,12 @@ mod bench;
 mod collect;
 mod dataset;
 mod figure;
+mod make_dataset;
 mod plot;
 mod rollout;
+mod sac;
 mod score;
+mod sweep;
 mod train;
 
 use clap::{Parser, Subcommand};
@@ -32,6 +35,11 @@ enum Command {
     Collect(collect::Args),
     /// Inspect or combine datasets.
     Dataset(dataset::Args),
+    /// D4RL's dataset recipe (random, medium, medium-replay, expert, medium-expert) from a
+    /// `reg sac` run.
+    MakeDataset(make_dataset::Args),
+    /// Train SAC online in a native env (run directory with checkpoints and replay.hdf5).
+    Sac(sac::Args),
     /// D4RL normalized score of an undiscounted return.
     Score(score::Args),
     /// Roll out a random policy and print the returns (a quick check of an env).
@@ -42,19 +50,30 @@ enum Command {
     Figure(figure::Args),
     /// Learning curves of training runs: normalized score and OPG diagnostics.
     Plot(plot::Args),
+    /// Run a grid of training runs (dataset × algo × seed) from a TOML spec; results table.
+    Sweep(sweep::Args),
 }
 
 fn main() -> ExitCode {
+    // Candle's pool for large elementwise ops spin-waits on its worker at every op, which
+    // costs more than the op on a busy or SMT-shared 2-core machine (docs/BENCHMARKS.md);
+    // results do not depend on it. Set before the first candle op: candle reads it once.
+    if std::env::var_os("CANDLE_NUM_THREADS").is_none() {
+        std::env::set_var("CANDLE_NUM_THREADS", "1");
+    }
     let cli = Cli::parse();
     let result = match cli.command {
         Command::Train(a) => train::run(a),
         Command::Collect(a) => collect::run(a),
         Command::Dataset(a) => dataset::run(a),
+        Command::MakeDataset(a) => make_dataset::run(a),
+        Command::Sac(a) => sac::run(a),
         Command::Score(a) => score::run(a),
         Command::Rollout(a) => rollout::run(a),
         Command::Bench(a) => bench::run(a),
         Command::Figure(a) => figure::run(a),
         Command::Plot(a) => plot::run(a),
+        Command::Sweep(a) => sweep::run(a),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

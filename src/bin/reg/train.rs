@@ -2,7 +2,7 @@
 
 use anyhow::{bail, Context};
 use reg::algo::{self, Algo, PgBaseline, TrainConfig, TrainOptions};
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 
 /// Arguments of `reg train`.
 #[derive(clap::Args)]
@@ -55,6 +55,10 @@ pub struct Args {
     /// Run directory (config.json, log.jsonl, checkpoints).
     #[arg(long)]
     out: PathBuf,
+    /// Where the networks train: cpu, cuda (= cuda:0) or cuda:N (needs a build with
+    /// `--features cuda`).
+    #[arg(long, default_value = "cpu")]
+    device: String,
 }
 
 impl Args {
@@ -98,24 +102,20 @@ impl Args {
 
 /// Runs `reg train`.
 pub fn run(args: Args) -> anyhow::Result<()> {
+    let device = algo::parse_device(&args.device).context("--device")?;
     let data = reg::data::load_training_data(&args.dataset, args.env.as_deref())
         .with_context(|| format!("loading dataset {}", args.dataset.display()))?;
     let env = data.env.name().to_string();
     let dataset = algo::config::dataset_name(&args.dataset.to_string_lossy());
-    let stored = args.out.join("config.json");
-    let mut config = if args.resume && stored.is_file() {
-        let text = std::fs::read_to_string(&stored)
-            .with_context(|| format!("reading {}", stored.display()))?;
-        serde_json::from_str::<TrainConfig>(&text)
-            .with_context(|| format!("{}: not a reg training config", stored.display()))?
-    } else {
-        TrainConfig::resolve(
+    let mut config = match stored_config::<TrainConfig>(&args.out, args.resume, "reg training")? {
+        Some(c) => c,
+        None => TrainConfig::resolve(
             args.algo.unwrap_or(Algo::Reg),
             &env,
             &dataset,
             args.alpha,
             args.lambda,
-        )?
+        )?,
     };
     args.apply(&mut config);
     if config.env != env {
@@ -144,26 +144,49 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         resume: args.resume,
         progress: !args.quiet,
     };
-    let summary = algo::train(config, &data.transitions, &opts)?;
+    let summary = algo::trainer::train_on(config, &data.transitions, &opts, &device)?;
     if let Some(from) = summary.resumed_from {
         eprintln!("resumed from step {from}");
     }
     if let Some(r) = &summary.final_eval {
-        match (r.score_mean, r.score_std) {
-            (Some(m), Some(s)) => println!(
-                "final evaluation ({} episodes): normalized score {m:.1} ± {s:.1}, return {:.1} ± {:.1}",
-                r.episodes.len(),
-                r.return_mean,
-                r.return_std
-            ),
-            _ => println!(
-                "final evaluation ({} episodes): return {:.1} ± {:.1}",
-                r.episodes.len(),
-                r.return_mean,
-                r.return_std
-            ),
-        }
+        print_final_eval(r);
     }
     println!("checkpoint: {}", summary.final_checkpoint.display());
     Ok(())
+}
+
+/// With `resume`, the run's stored `out/config.json` (`what` names the config in errors),
+/// if there is one.
+pub(crate) fn stored_config<T: serde::de::DeserializeOwned>(
+    out: &Path,
+    resume: bool,
+    what: &str,
+) -> anyhow::Result<Option<T>> {
+    let stored = out.join("config.json");
+    if !(resume && stored.is_file()) {
+        return Ok(None);
+    }
+    let text = std::fs::read_to_string(&stored)
+        .with_context(|| format!("reading {}", stored.display()))?;
+    let config = serde_json::from_str(&text)
+        .with_context(|| format!("{}: not a {what} config", stored.display()))?;
+    Ok(Some(config))
+}
+
+/// Prints a run's last evaluation (the normalized score where the env has one).
+pub(crate) fn print_final_eval(r: &reg::eval::EvalReport) {
+    match (r.score_mean, r.score_std) {
+        (Some(m), Some(s)) => println!(
+            "final evaluation ({} episodes): normalized score {m:.1} ± {s:.1}, return {:.1} ± {:.1}",
+            r.episodes.len(),
+            r.return_mean,
+            r.return_std
+        ),
+        _ => println!(
+            "final evaluation ({} episodes): return {:.1} ± {:.1}",
+            r.episodes.len(),
+            r.return_mean,
+            r.return_std
+        ),
+    }
 }

@@ -1,0 +1,484 @@
+//! Soft Actor-Critic (Haarnoja et al. 2018, "Soft Actor-Critic Algorithms and Applications":
+//! the version with a learned temperature), the online learner behind `reg sac`.
+//!
+//! - Twin critics Q1, Q2 with Polyak-averaged targets; the target of both is
+//!   `y = r + γ (1 − done) (min(Q1', Q2')(s', a') − α log π(a'|s'))`, `a' ~ π(·|s')`.
+//!   `done` is 1 on true terminations only: time-limit truncations bootstrap.
+//! - A tanh-squashed Gaussian actor: one MLP `s → (mean, raw_log_std)`, with
+//!   `log_std = log_std_min + ½ (log_std_max − log_std_min)(tanh(raw) + 1)` (the tanh
+//!   rescaling of CleanRL / SpinningUp-style SAC, range [-5, 2] by default), and actions
+//!   `a = tanh(mean + std · ε)`.
+//! - The temperature `α = exp(log_alpha)`, optimised toward the target entropy `−|A|`.
+//!
+//! [`update`] is the whole gradient step, top to bottom. The env loop, replay buffer and run
+//! directory are in [`super::online`].
+
+use super::adam::Adam;
+use super::batch::{standard_normal, Batch};
+use super::config::Activation;
+use super::networks::{polyak, Mlp};
+use super::AlgoError;
+use candle_core::{DType, Device, Result, Tensor, Var, D};
+use rand::SeedableRng;
+use rand_chacha::ChaCha8Rng;
+use serde::{Deserialize, Serialize};
+
+/// Value of a SAC checkpoint's `algo` metadata key.
+pub const ALGO: &str = "sac";
+
+/// `ln(2π) / 2`.
+const HALF_LN_2PI: f64 = 0.918_938_533_204_672_7;
+
+/// Every hyperparameter and loop setting of a SAC run (saved as `config.json`).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct SacConfig {
+    /// Always `sac`: names the algorithm in `config.json` as the offline `TrainConfig`'s
+    /// `algo` does (`reg plot` reads it). Absent in the first runs' files, hence the default.
+    #[serde(default = "sac_algo")]
+    pub algo: String,
+    /// Canonical env name (`hopper`, `pointmass`, ...).
+    pub env: String,
+    /// Seeds the network initialisation, the training env and every random draw.
+    pub seed: u64,
+    /// Env steps in total (warm-up included).
+    pub steps: usize,
+    /// Env steps with uniform random actions before learning starts.
+    pub warmup: usize,
+    /// Minibatch size.
+    pub batch_size: usize,
+    /// Replay capacity (a ring buffer: the oldest rows are overwritten).
+    pub replay_size: usize,
+    /// Discount γ.
+    pub gamma: f64,
+    /// Polyak rate τ of the target critics.
+    pub tau: f64,
+    /// Adam learning rate of the actor.
+    pub lr_actor: f64,
+    /// Adam learning rate of both critics.
+    pub lr_critic: f64,
+    /// Adam learning rate of `log_alpha`.
+    pub lr_alpha: f64,
+    /// Adam β1.
+    pub adam_beta1: f64,
+    /// Adam β2.
+    pub adam_beta2: f64,
+    /// Adam ε.
+    pub adam_eps: f64,
+    /// Hidden widths of the actor and of each critic (ReLU).
+    pub hidden: Vec<usize>,
+    /// Lower end of the tanh-rescaled `log_std` range.
+    pub log_std_min: f64,
+    /// Upper end of the tanh-rescaled `log_std` range.
+    pub log_std_max: f64,
+    /// Initial temperature α (`log_alpha = ln(init_alpha)`).
+    pub init_alpha: f64,
+    /// Target entropy; `None` is `−act_dim`.
+    pub target_entropy: Option<f64>,
+    /// Evaluate every K env steps (also at every checkpoint and at the end); 0 = not
+    /// periodically.
+    pub eval_every: usize,
+    /// Episodes per evaluation; 0 = no evaluation.
+    pub eval_episodes: usize,
+    /// Evaluation episode i is reset with seed `eval_seed + i`.
+    pub eval_seed: u64,
+    /// Write `ckpt_<step>.safetensors` and `replay.hdf5` every K env steps; 0 = only at the end.
+    pub checkpoint_every: usize,
+    /// A `train` line in `log.jsonl` every K env steps.
+    pub log_every: usize,
+}
+
+fn sac_algo() -> String {
+    ALGO.to_string()
+}
+
+impl SacConfig {
+    /// The defaults of `reg sac` for `env` (SAC v2's hyperparameters).
+    pub fn defaults(env: &str) -> SacConfig {
+        SacConfig {
+            algo: ALGO.to_string(),
+            env: env.to_string(),
+            seed: 0,
+            steps: 1_000_000,
+            warmup: 10_000,
+            batch_size: 256,
+            replay_size: 1_000_000,
+            gamma: 0.99,
+            tau: 0.005,
+            lr_actor: 3e-4,
+            lr_critic: 3e-4,
+            lr_alpha: 3e-4,
+            adam_beta1: 0.9,
+            adam_beta2: 0.999,
+            adam_eps: 1e-8,
+            hidden: vec![256, 256],
+            log_std_min: -5.0,
+            log_std_max: 2.0,
+            init_alpha: 1.0,
+            target_entropy: None,
+            eval_every: 10_000,
+            eval_episodes: 10,
+            eval_seed: 0,
+            checkpoint_every: 10_000,
+            log_every: 1000,
+        }
+    }
+
+    /// Checks ranges that would otherwise give a silent wrong run (messages name the flag).
+    pub fn validate(&self) -> std::result::Result<(), AlgoError> {
+        let bad = |what: &str| Err(AlgoError::Config(what.to_string()));
+        if self.algo != ALGO {
+            return Err(AlgoError::Config(format!(
+                "algo {:?}: a SAC configuration has algo \"{ALGO}\"",
+                self.algo
+            )));
+        }
+        if self.steps == 0 {
+            return bad("--steps must be at least 1");
+        }
+        if self.batch_size == 0 {
+            return bad("--batch-size must be at least 1");
+        }
+        if self.replay_size == 0 {
+            return bad("--replay-size must be at least 1");
+        }
+        if self.log_every == 0 {
+            return bad("--log-every must be at least 1");
+        }
+        if self.hidden.is_empty() || self.hidden.contains(&0) {
+            return bad("hidden layer widths must be non-empty and positive");
+        }
+        if !(0.0..=1.0).contains(&self.gamma) || !(0.0..=1.0).contains(&self.tau) {
+            return bad("gamma and tau must lie in [0, 1]");
+        }
+        for (name, lr) in [
+            ("lr_actor", self.lr_actor),
+            ("lr_critic", self.lr_critic),
+            ("lr_alpha", self.lr_alpha),
+        ] {
+            if !(lr.is_finite() && lr >= 0.0) {
+                return Err(AlgoError::Config(format!("{name} must be finite and >= 0")));
+            }
+        }
+        if !(self.init_alpha.is_finite() && self.init_alpha > 0.0) {
+            return bad("init_alpha must be finite and > 0");
+        }
+        if !(self.log_std_min.is_finite()
+            && self.log_std_max.is_finite()
+            && self.log_std_min < self.log_std_max)
+        {
+            return bad("log_std_min must be finite and below log_std_max");
+        }
+        if self.target_entropy.is_some_and(|h| !h.is_finite()) {
+            return bad("target_entropy must be finite");
+        }
+        Ok(())
+    }
+
+    /// The entropy α is tuned toward: `target_entropy`, else `−act_dim`.
+    pub fn target_entropy_for(&self, act_dim: usize) -> f64 {
+        self.target_entropy.unwrap_or(-(act_dim as f64))
+    }
+}
+
+/// `log_std_min + ½ (log_std_max − log_std_min)(tanh(raw) + 1)`: the head's raw output
+/// mapped smoothly into `[log_std_min, log_std_max]` (gradients never vanish at a clip).
+pub fn rescale_log_std(raw: &Tensor, log_std_min: f64, log_std_max: f64) -> Result<Tensor> {
+    let half_range = 0.5 * (log_std_max - log_std_min);
+    raw.tanh()?.affine(half_range, log_std_min + half_range)
+}
+
+/// `log(1 − tanh(u)²)` elementwise, as `2 (ln 2 − u − softplus(−2u))`: exact, and finite
+/// where `tanh(u)` rounds to ±1.
+pub fn log_one_minus_tanh_sq(u: &Tensor) -> Result<Tensor> {
+    let x = u.affine(-2.0, 0.0)?;
+    // softplus(x) = max(x, 0) + ln(1 + exp(−|x|)).
+    let softplus = (x.relu()? + x.abs()?.neg()?.exp()?.affine(1.0, 1.0)?.log()?)?;
+    u.add(&softplus)?.affine(-2.0, 2.0 * std::f64::consts::LN_2)
+}
+
+/// The log-density of `a = tanh(u)`, `u = mean + exp(log_std) · eps`, summed over action
+/// dims: `Σ [−½ eps² − log_std − ½ ln 2π − log(1 − tanh(u)²)]`, shape `(B,)`.
+pub fn squashed_log_prob(eps: &Tensor, log_std: &Tensor, u: &Tensor) -> Result<Tensor> {
+    let gaussian = (eps.sqr()? * -0.5)?.sub(log_std)?;
+    let per_dim = gaussian.sub(&log_one_minus_tanh_sq(u)?)?;
+    let act_dim = u.dim(D::Minus1)? as f64;
+    per_dim.sum(D::Minus1)? - act_dim * HALF_LN_2PI
+}
+
+/// The soft Bellman target `r + γ (1 − done)(q_next − α logp_next)`, no gradient. `done` is
+/// 1 on true terminations only, so a time-limit truncation still bootstraps.
+pub fn soft_target(
+    rew: &Tensor,
+    done: &Tensor,
+    q_next: &Tensor,
+    logp_next: &Tensor,
+    alpha: f64,
+    gamma: f64,
+) -> Result<Tensor> {
+    let soft_value = q_next.sub(&(logp_next * alpha)?)?;
+    let not_done = done.affine(-1.0, 1.0)?;
+    rew.add(&(not_done.mul(&soft_value)? * gamma)?)?
+        .detach()
+        .contiguous()
+}
+
+/// `mlp(x)` with the parameters taken as constants (ReLU hidden layers): the gradient
+/// reaches `x` only, which spares the weight gradients of the critics in the actor step.
+pub fn forward_frozen(mlp: &Mlp, x: &Tensor) -> Result<Tensor> {
+    let mut h = x.clone();
+    let last = mlp.layers.len() - 1;
+    for (i, l) in mlp.layers.iter().enumerate() {
+        let w = l.weight.as_tensor().detach();
+        let b = l.bias.as_tensor().detach();
+        h = h.matmul(&w.t()?)?.broadcast_add(&b)?;
+        if i < last {
+            h = h.relu()?;
+        }
+    }
+    Ok(h)
+}
+
+/// The tanh-squashed Gaussian actor: one MLP `s → [mean | raw_log_std]` (`2·act_dim`
+/// outputs, the two heads sharing the trunk).
+#[derive(Debug)]
+pub struct SacActor {
+    /// `obs_dim → hidden… → 2·act_dim`; parameters named `actor.l<i>.{weight,bias}`.
+    pub net: Mlp,
+    /// Action width.
+    pub act_dim: usize,
+    /// Lower end of the `log_std` range.
+    pub log_std_min: f64,
+    /// Upper end of the `log_std` range.
+    pub log_std_max: f64,
+}
+
+impl SacActor {
+    /// `(mean, log_std)` of the pre-tanh Gaussian, each `B × act_dim`.
+    pub fn forward(&self, obs: &Tensor) -> Result<(Tensor, Tensor)> {
+        let out = self.net.forward(obs)?;
+        let mean = out.narrow(1, 0, self.act_dim)?;
+        let raw = out.narrow(1, self.act_dim, self.act_dim)?;
+        let log_std = rescale_log_std(&raw, self.log_std_min, self.log_std_max)?;
+        Ok((mean, log_std))
+    }
+
+    /// A reparameterised sample `a = tanh(mean + std · eps)` for the standard normal `eps`
+    /// (`B × act_dim`), with its log-probability `(B,)`; differentiable in the actor.
+    pub fn sample(&self, obs: &Tensor, eps: &Tensor) -> Result<(Tensor, Tensor)> {
+        let (mean, log_std) = self.forward(obs)?;
+        let u = mean.add(&log_std.exp()?.mul(eps)?)?;
+        let log_prob = squashed_log_prob(eps, &log_std, &u)?;
+        Ok((u.tanh()?, log_prob))
+    }
+}
+
+/// Every SAC network and the temperature.
+#[derive(Debug)]
+pub struct SacNets {
+    /// π.
+    pub actor: SacActor,
+    /// Q1(s, a).
+    pub q1: Mlp,
+    /// Q2(s, a).
+    pub q2: Mlp,
+    /// Polyak average of Q1.
+    pub q1_target: Mlp,
+    /// Polyak average of Q2.
+    pub q2_target: Mlp,
+    /// `ln α`, shape `(1,)`.
+    pub log_alpha: Var,
+}
+
+impl SacNets {
+    /// Fresh networks from `config.seed` (orthogonal init with gain √2, zero biases, as
+    /// every network of the project); targets start as copies; `α = init_alpha`.
+    pub fn new(
+        config: &SacConfig,
+        obs_dim: usize,
+        act_dim: usize,
+        device: &Device,
+    ) -> Result<SacNets> {
+        let mut rng = ChaCha8Rng::seed_from_u64(config.seed);
+        let h = &config.hidden;
+        let relu = Activation::Relu;
+        let actor = Mlp::new(obs_dim, h, 2 * act_dim, relu, &mut rng, device)?;
+        let q1 = Mlp::new(obs_dim + act_dim, h, 1, relu, &mut rng, device)?;
+        let q2 = Mlp::new(obs_dim + act_dim, h, 1, relu, &mut rng, device)?;
+        // The targets' own init is overwritten: τ = 1 copies the online critics.
+        let q1_target = Mlp::new(obs_dim + act_dim, h, 1, relu, &mut rng, device)?;
+        let q2_target = Mlp::new(obs_dim + act_dim, h, 1, relu, &mut rng, device)?;
+        polyak(&q1, &q1_target, 1.0)?;
+        polyak(&q2, &q2_target, 1.0)?;
+        let log_alpha = Var::from_tensor(&Tensor::new(&[config.init_alpha.ln() as f32], device)?)?;
+        Ok(SacNets {
+            actor: SacActor {
+                net: actor,
+                act_dim,
+                log_std_min: config.log_std_min,
+                log_std_max: config.log_std_max,
+            },
+            q1,
+            q2,
+            q1_target,
+            q2_target,
+            log_alpha,
+        })
+    }
+
+    /// The current temperature `exp(log_alpha)`.
+    pub fn alpha(&self) -> Result<f64> {
+        Ok((self.log_alpha.as_tensor().to_vec1::<f32>()?[0] as f64).exp())
+    }
+
+    /// `(Q1(s, a), Q2(s, a))`, each `(B,)`.
+    pub fn q(&self, obs: &Tensor, act: &Tensor) -> Result<(Tensor, Tensor)> {
+        let sa = Tensor::cat(&[obs, act], 1)?;
+        Ok((
+            self.q1.forward(&sa)?.squeeze(1)?,
+            self.q2.forward(&sa)?.squeeze(1)?,
+        ))
+    }
+
+    /// `min(Q1', Q2')(s, a)` of the targets, `(B,)`, detached.
+    pub fn q_target_min(&self, obs: &Tensor, act: &Tensor) -> Result<Tensor> {
+        let sa = Tensor::cat(&[obs, act], 1)?;
+        let q1 = self.q1_target.forward(&sa)?.squeeze(1)?;
+        let q2 = self.q2_target.forward(&sa)?.squeeze(1)?;
+        q1.minimum(&q2)?.detach().contiguous()
+    }
+
+    /// Every tensor a checkpoint stores, by name: `actor.*`, `q1.*`, `q2.*`, `q1_target.*`,
+    /// `q2_target.*`, `log_alpha`.
+    pub fn named_vars(&self) -> Vec<(String, Var)> {
+        let mut v = self.actor.net.named_vars("actor");
+        v.extend(self.critic_vars());
+        v.extend(self.q1_target.named_vars("q1_target"));
+        v.extend(self.q2_target.named_vars("q2_target"));
+        v.push(("log_alpha".to_string(), self.log_alpha.clone()));
+        v
+    }
+
+    /// Both online critics' parameters (one optimizer steps them together).
+    pub fn critic_vars(&self) -> Vec<(String, Var)> {
+        let mut v = self.q1.named_vars("q1");
+        v.extend(self.q2.named_vars("q2"));
+        v
+    }
+}
+
+/// The three optimizers: actor, both critics, temperature.
+#[derive(Debug)]
+pub struct SacOptimizers {
+    /// The actor's parameters.
+    pub actor: Adam,
+    /// Q1 and Q2.
+    pub critic: Adam,
+    /// `log_alpha`.
+    pub alpha: Adam,
+}
+
+impl SacOptimizers {
+    /// Fresh Adam state for `nets`.
+    pub fn new(nets: &SacNets, config: &SacConfig) -> Result<SacOptimizers> {
+        let make = |vars, lr| {
+            Adam::new(
+                vars,
+                lr,
+                config.adam_beta1,
+                config.adam_beta2,
+                config.adam_eps,
+            )
+        };
+        Ok(SacOptimizers {
+            actor: make(nets.actor.net.named_vars("actor"), config.lr_actor)?,
+            critic: make(nets.critic_vars(), config.lr_critic)?,
+            alpha: make(
+                vec![("log_alpha".to_string(), nets.log_alpha.clone())],
+                config.lr_alpha,
+            )?,
+        })
+    }
+}
+
+/// What one SAC step measured.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct SacStats {
+    /// `mean((Q1 − y)²) + mean((Q2 − y)²)`.
+    pub critic_loss: f64,
+    /// `mean(α log π(ã|s) − min(Q1, Q2)(s, ã))`.
+    pub actor_loss: f64,
+    /// `−mean(log_alpha · (log π(ã|s) + target_entropy))`.
+    pub alpha_loss: f64,
+    /// α used in this step (before its update).
+    pub alpha: f64,
+    /// `−mean(log π(ã|s))`, the policy's entropy estimate.
+    pub entropy: f64,
+}
+
+/// One SAC gradient step on `batch`; `rng` draws the policy noise.
+///
+/// 1. critics toward `y = r + γ(1 − done)(min(Q1',Q2')(s',a') − α log π(a'|s'))`;
+/// 2. actor: minimise `α log π(ã|s) − min(Q1,Q2)(s,ã)` with the updated critics;
+/// 3. temperature: minimise `−log_alpha · (log π(ã|s) + target_entropy)`;
+/// 4. Polyak: `Q' ← τ Q + (1 − τ) Q'`.
+pub fn update(
+    nets: &SacNets,
+    opt: &mut SacOptimizers,
+    config: &SacConfig,
+    batch: &Batch,
+    rng: &mut ChaCha8Rng,
+) -> Result<SacStats> {
+    let (b, act_dim) = batch.act.dims2()?;
+    let device = batch.obs.device();
+    let target_entropy = config.target_entropy_for(act_dim);
+    let alpha = nets.alpha()?;
+
+    // 1. Critics. The next action is sampled from the current policy, without gradient.
+    let eps_next = standard_normal(b, act_dim, rng, device)?;
+    let (a_next, logp_next) = nets.actor.sample(&batch.next_obs, &eps_next)?;
+    let q_next = nets.q_target_min(&batch.next_obs, &a_next.detach())?;
+    let y = soft_target(
+        &batch.rew,
+        &batch.done,
+        &q_next,
+        &logp_next.detach(),
+        alpha,
+        config.gamma,
+    )?;
+    let (q1, q2) = nets.q(&batch.obs, &batch.act)?;
+    let critic_loss = (q1.sub(&y)?.sqr()?.mean_all()? + q2.sub(&y)?.sqr()?.mean_all()?)?;
+    opt.critic.step(&critic_loss.backward()?)?;
+
+    // 2. Actor, through the reparameterised sample and the just-updated critics (held
+    // constant: the gradient flows through them to the action only).
+    let eps = standard_normal(b, act_dim, rng, device)?;
+    let (a_pi, logp) = nets.actor.sample(&batch.obs, &eps)?;
+    let sa_pi = Tensor::cat(&[&batch.obs, &a_pi], 1)?;
+    let q1_pi = forward_frozen(&nets.q1, &sa_pi)?.squeeze(1)?;
+    let q2_pi = forward_frozen(&nets.q2, &sa_pi)?.squeeze(1)?;
+    let actor_loss = (logp.affine(alpha, 0.0)? - q1_pi.minimum(&q2_pi)?)?.mean_all()?;
+    opt.actor.step(&actor_loss.backward()?)?;
+
+    // 3. Temperature.
+    let logp = logp.detach();
+    let alpha_loss = nets
+        .log_alpha
+        .as_tensor()
+        .broadcast_mul(&logp.affine(1.0, target_entropy)?)?
+        .mean_all()?
+        .neg()?;
+    opt.alpha.step(&alpha_loss.backward()?)?;
+
+    // 4. Targets.
+    polyak(&nets.q1, &nets.q1_target, config.tau)?;
+    polyak(&nets.q2, &nets.q2_target, config.tau)?;
+
+    let scalar = |t: &Tensor| -> Result<f64> { t.to_dtype(DType::F64)?.to_scalar::<f64>() };
+    Ok(SacStats {
+        critic_loss: scalar(&critic_loss)?,
+        actor_loss: scalar(&actor_loss)?,
+        alpha_loss: scalar(&alpha_loss)?,
+        alpha,
+        entropy: -scalar(&logp.mean_all()?)?,
+    })
+}

@@ -1,0 +1,125 @@
+//! `reg make-dataset`: D4RL's dataset recipe (random, medium, medium-replay, expert,
+//! medium-expert) from a `reg sac` run; the recipe itself is `reg::data::recipe`.
+
+use anyhow::Context;
+use indicatif::{ProgressBar, ProgressStyle};
+use reg::data::recipe::{self, Chosen, Kind, RecipeConfig};
+use reg::data::{Dataset, ReadOptions};
+use std::path::PathBuf;
+
+/// Arguments of `reg make-dataset`.
+#[derive(clap::Args)]
+pub struct Args {
+    /// Environment (`hopper`, or the D4RL dataset name, e.g. `hopper-medium-v2`).
+    #[arg(long)]
+    env: String,
+    /// random | medium | medium-replay | expert | medium-expert.
+    #[arg(long, value_parser = parse_kind)]
+    kind: Kind,
+    /// Output HDF5 file; name it as the D4RL dataset it reproduces
+    /// (`data/generated/hopper-medium-v2.hdf5`) so the Table-2 presets apply.
+    #[arg(long)]
+    out: PathBuf,
+    /// The `reg sac` run directory (needed by every kind but random).
+    #[arg(long)]
+    sac_run: Option<PathBuf>,
+    /// An expert `reg sac` run: its best eval return / 3 is the medium target (instead of
+    /// D4RL's reference expert return), and its best checkpoint is the expert policy.
+    #[arg(long)]
+    expert_run: Option<PathBuf>,
+    /// Rows per collected policy (D4RL: 1,000,000; smaller for quick experiments).
+    #[arg(long, default_value_t = recipe::D4RL_STEPS)]
+    steps: usize,
+    /// Seed of the env resets and the action sampling.
+    #[arg(long, default_value_t = 0)]
+    seed: u64,
+    /// The medium checkpoint's target eval return (overrides expert return / 3).
+    #[arg(long, allow_negative_numbers = true)]
+    target_return: Option<f64>,
+    /// Act with the policy's deterministic action (default: sample, as D4RL did).
+    #[arg(long)]
+    deterministic: bool,
+    /// No progress bar.
+    #[arg(long)]
+    quiet: bool,
+}
+
+fn parse_kind(s: &str) -> Result<Kind, String> {
+    s.parse()
+}
+
+fn describe(role: &str, c: &Chosen) -> String {
+    let score = c
+        .eval
+        .score_mean
+        .map_or(String::new(), |s| format!(", score {s:.1}"));
+    format!(
+        "{role:<8} {} (step {}, eval return {:.1}{score})",
+        c.eval.checkpoint.display(),
+        c.eval.step,
+        c.eval.return_mean
+    )
+}
+
+/// Runs `reg make-dataset`.
+pub fn run(args: Args) -> anyhow::Result<()> {
+    let config = RecipeConfig {
+        env: args.env,
+        kind: args.kind,
+        out: args.out.clone(),
+        sac_run: args.sac_run,
+        expert_run: args.expert_run,
+        steps: args.steps,
+        seed: args.seed,
+        target_return: args.target_return,
+        deterministic: args.deterministic,
+    };
+    let plan = recipe::plan(&config)?;
+    if let Some(t) = &plan.target {
+        let of = t
+            .expert_return
+            .map_or(String::new(), |e| format!(" = {e:.1} / 3"));
+        println!("target   return {:.1}{of} ({})", t.target_return, t.source);
+    }
+    if let Some(m) = &plan.medium {
+        println!("{}", describe("medium", m));
+    }
+    if let Some(e) = &plan.expert {
+        println!("{}", describe("expert", e));
+    }
+    if let Some(r) = &plan.replay {
+        let rows = plan.medium.as_ref().map_or(0, |m| m.eval.step);
+        println!("replay   first {rows} rows of {}", r.display());
+    }
+    if let Some(dir) = args.out.parent().filter(|d| !d.as_os_str().is_empty()) {
+        std::fs::create_dir_all(dir)
+            .with_context(|| format!("--out: creating {}", dir.display()))?;
+    }
+    let total = plan.rows_to_collect();
+    let bar = if args.quiet || total == 0 {
+        ProgressBar::hidden()
+    } else {
+        ProgressBar::new(total as u64)
+    };
+    bar.set_style(
+        ProgressStyle::with_template("{elapsed_precise} [{bar:40}] {pos}/{len} steps eta {eta}")
+            .unwrap_or_else(|_| ProgressStyle::default_bar())
+            .progress_chars("=> "),
+    );
+    let rows = plan
+        .execute(&mut |n| bar.set_position(n as u64))
+        .with_context(|| format!("making {} into {}", args.kind, args.out.display()))?;
+    bar.finish_and_clear();
+
+    let s = Dataset::read(&args.out, ReadOptions::default())?.summary();
+    println!(
+        "wrote    {}: {rows} rows, {} transitions, {} episodes ({} terminals, {} timeouts)",
+        args.out.display(),
+        s.transitions,
+        s.episodes,
+        s.terminals,
+        s.timeouts.unwrap_or(0)
+    );
+    super::dataset::print_returns(&s, 8, (1, 1));
+    Ok(())
+}

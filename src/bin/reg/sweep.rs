@@ -1,0 +1,231 @@
+//! `reg sweep`: a grid of `reg train` runs from a TOML spec, and its results table.
+
+use anyhow::{bail, Context};
+use reg::sweep::{self, Event, ResultsTable, RunState, Spec, SweepOptions};
+use std::path::PathBuf;
+
+/// Arguments of `reg sweep`.
+#[derive(clap::Args)]
+pub struct Args {
+    /// The sweep spec (TOML; see studies/locomotion.toml).
+    spec: PathBuf,
+    /// Runs in parallel; each gets RAYON_NUM_THREADS = max(1, cores / workers).
+    #[arg(long, default_value_t = 1)]
+    workers: usize,
+    /// Print each run's state and `reg train` command; run nothing.
+    #[arg(long, conflicts_with_all = ["slurm", "report"])]
+    dry_run: bool,
+    /// Write a Slurm job-array script for the grid to FILE instead of running.
+    #[arg(long, value_name = "FILE", conflicts_with = "report")]
+    slurm: Option<PathBuf>,
+    /// Run nothing: summarise finished runs and print and write the results table.
+    #[arg(long)]
+    report: bool,
+    /// Also rewrite the block between `<!-- results:begin -->` and `<!-- results:end -->`
+    /// in this markdown file with the table.
+    #[arg(long, value_name = "FILE")]
+    markdown: Option<PathBuf>,
+    /// Also draw each dataset's learning curves into <out>/<dataset>/curves.png.
+    #[arg(long)]
+    plot: bool,
+    /// Run (or list, or script) only the runs of this dataset name (repeatable); the
+    /// table still covers the whole grid.
+    #[arg(long = "dataset", value_name = "NAME")]
+    datasets: Vec<String>,
+    /// Only the runs of this algo label (repeatable).
+    #[arg(long = "label", value_name = "LABEL")]
+    labels: Vec<String>,
+    /// Only the runs of this seed (repeatable).
+    #[arg(long = "seed", value_name = "SEED")]
+    seeds: Vec<u64>,
+}
+
+impl Args {
+    /// The runs the filters select (all of them without filters); a filter value that
+    /// matches nothing in the spec is an error.
+    fn select(
+        &self,
+        spec: &Spec,
+        runs: &[sweep::SweepRun],
+    ) -> anyhow::Result<Vec<sweep::SweepRun>> {
+        for d in &self.datasets {
+            if !spec.datasets.iter().any(|s| &s.name == d) {
+                bail!(
+                    "--dataset {d}: the spec's datasets are {}",
+                    names(spec.datasets.iter().map(|s| s.name.as_str()))
+                );
+            }
+        }
+        for l in &self.labels {
+            if !spec.algos.iter().any(|a| &a.label == l) {
+                bail!(
+                    "--label {l}: the spec's labels are {}",
+                    names(spec.algos.iter().map(|a| a.label.as_str()))
+                );
+            }
+        }
+        for s in &self.seeds {
+            if !spec.seeds.contains(s) {
+                bail!("--seed {s}: the spec's seeds are {:?}", spec.seeds);
+            }
+        }
+        let keep = |r: &&sweep::SweepRun| {
+            (self.datasets.is_empty() || self.datasets.contains(&r.dataset))
+                && (self.labels.is_empty() || self.labels.contains(&r.label))
+                && (self.seeds.is_empty() || self.seeds.contains(&r.seed))
+        };
+        Ok(runs.iter().filter(keep).cloned().collect())
+    }
+}
+
+fn names<'a>(it: impl Iterator<Item = &'a str>) -> String {
+    it.collect::<Vec<_>>().join(", ")
+}
+
+/// Runs `reg sweep`.
+pub fn run(args: Args) -> anyhow::Result<()> {
+    if args.workers == 0 {
+        bail!("--workers must be at least 1");
+    }
+    let spec = Spec::load(&args.spec)?;
+    let runs = spec.runs();
+    let selected = args.select(&spec, &runs)?;
+    if !args.report {
+        spec.check_datasets(&selected)?;
+    }
+    let program = std::env::current_exe().context("locating the reg binary")?;
+
+    if args.dry_run {
+        for run in &selected {
+            let state = match run.state()? {
+                RunState::Done => "done (skipped)".to_string(),
+                RunState::Finished => "finished, summary to write".to_string(),
+                RunState::Resume { checkpoint } => {
+                    format!("resume from {} (adds --resume)", checkpoint.display())
+                }
+                RunState::Fresh => "fresh".to_string(),
+            };
+            println!("# {}/{} {}: {state}", run.index + 1, runs.len(), run.name());
+            println!("{}", sweep::shell_line(&run.command(&program)));
+        }
+        return Ok(());
+    }
+    if let Some(file) = &args.slurm {
+        std::fs::write(file, sweep::slurm_script(&spec, &selected, &program))
+            .with_context(|| format!("writing {}", file.display()))?;
+        println!(
+            "wrote {} ({} runs). Submit it with\n    sbatch {}\nand when all have finished, write the table with\n    reg sweep {} --report",
+            file.display(),
+            selected.len(),
+            file.display(),
+            args.spec.display()
+        );
+        return Ok(());
+    }
+
+    let mut failed = 0;
+    if args.report {
+        let n = sweep::summarize_finished(&runs, &program)?;
+        if n > 0 {
+            eprintln!("wrote the summary.json of {n} finished run(s)");
+        }
+    } else {
+        let opts = SweepOptions {
+            program,
+            workers: args.workers,
+        };
+        eprintln!(
+            "reg sweep {}: {} runs, {} worker(s), RAYON_NUM_THREADS={} each",
+            args.spec.display(),
+            selected.len(),
+            opts.workers,
+            opts.threads_per_run()
+        );
+        let outcome = sweep::run_sweep(&selected, &opts, &print_event)?;
+        eprintln!(
+            "{} finished now, {} already done, {} failed",
+            outcome.finished,
+            outcome.skipped,
+            outcome.failed.len()
+        );
+        for f in &outcome.failed {
+            eprintln!("failed: {} ({})", f.name, f.message);
+        }
+        failed = outcome.failed.len();
+    }
+
+    let table = ResultsTable::collect(&spec, &runs)?;
+    print!("{}", table.markdown());
+    let [md, json] = sweep::write_table(&spec, &table)?;
+    println!(
+        "\n{} of {} runs scored; wrote {} and {}",
+        table.finished_runs(),
+        runs.len(),
+        md.display(),
+        json.display()
+    );
+    if let Some(file) = &args.markdown {
+        let text =
+            std::fs::read_to_string(file).with_context(|| format!("reading {}", file.display()))?;
+        let text = sweep::replace_marked_block(file, &text, &table.markdown())?;
+        std::fs::write(file, text).with_context(|| format!("writing {}", file.display()))?;
+        println!("rewrote the results block of {}", file.display());
+    }
+    if args.plot {
+        for png in sweep::plot_datasets(&spec, &runs)? {
+            println!("wrote {}", png.display());
+        }
+    }
+    if failed > 0 {
+        bail!("{failed} of {} runs failed (see above)", selected.len());
+    }
+    Ok(())
+}
+
+/// Progress on stderr, one line per event.
+fn print_event(event: Event) {
+    match event {
+        Event::Skipped(run) => eprintln!("skip {}: summary.json exists", run.name()),
+        Event::Started {
+            run,
+            state,
+            position,
+            pending,
+        } => {
+            let how = match state {
+                RunState::Done => "finished meanwhile by another reg sweep".to_string(),
+                RunState::Finished => "writing the summary of the finished run".to_string(),
+                RunState::Resume { checkpoint } => {
+                    format!("resuming from {}", checkpoint.display())
+                }
+                _ => "starting".to_string(),
+            };
+            eprintln!("[{position}/{pending}] {}: {how}", run.name());
+        }
+        Event::Finished { run, summary } => {
+            let score = match (summary.score_mean, summary.score_std) {
+                (Some(m), Some(s)) => format!("normalized score {m:.1} ± {s:.1}"),
+                _ => "no normalized score".to_string(),
+            };
+            let time = summary
+                .wall_seconds
+                .map_or(String::new(), |s| format!(" in {s:.0} s"));
+            eprintln!("done {}{time}: {score}", run.name());
+        }
+        Event::Failed(f) => {
+            let code = f
+                .exit_code
+                .map_or("no exit code".to_string(), |c| format!("exit code {c}"));
+            eprintln!(
+                "FAILED {} ({code}): {}\n  last lines of its train.log:\n{}",
+                f.name,
+                f.message,
+                f.log_tail
+                    .lines()
+                    .map(|l| format!("    {l}"))
+                    .collect::<Vec<_>>()
+                    .join("\n")
+            );
+        }
+    }
+}

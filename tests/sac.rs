@@ -1,0 +1,464 @@
+//! Online SAC (`reg sac`): the hand-computed pieces against direct formulas, learning on
+//! `pointmass`, the run directory (replay file, checkpoints, resume) and the CLI.
+
+mod train_support;
+
+use candle_core::{Device, Tensor};
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use reg::algo::batch::Batch;
+use reg::algo::checkpoint::{read_header, read_info};
+use reg::algo::online::{self, ReplayBuffer, ReplayRow, SacLearner, SacOptions};
+use reg::algo::policy::{log_one_minus_tanh_sq, sample_tanh_gaussian, TanhGaussianPolicy};
+use reg::algo::sac::{self, SacConfig};
+use reg::data::{Dataset, ReadOptions};
+use serde_json::Value;
+use std::path::Path;
+use std::process::{Command, Output};
+
+/// Small networks and batches so that a few thousand updates take seconds.
+fn small_config(env: &str, steps: usize) -> SacConfig {
+    SacConfig {
+        steps,
+        warmup: 300,
+        batch_size: 64,
+        hidden: vec![64, 64],
+        lr_actor: 1e-3,
+        lr_critic: 1e-3,
+        lr_alpha: 1e-3,
+        eval_every: 0,
+        eval_episodes: 5,
+        checkpoint_every: 0,
+        log_every: 100,
+        ..SacConfig::defaults(env)
+    }
+}
+
+fn opts(out: &Path, resume: bool) -> SacOptions {
+    SacOptions {
+        out: out.to_path_buf(),
+        resume,
+        progress: false,
+        dump_replay: None,
+    }
+}
+
+fn log_lines(dir: &Path) -> Vec<Value> {
+    std::fs::read_to_string(dir.join("log.jsonl"))
+        .unwrap()
+        .lines()
+        .map(|l| serde_json::from_str(l).unwrap())
+        .collect()
+}
+
+fn steps_of(lines: &[Value], kind: &str) -> Vec<u64> {
+    lines
+        .iter()
+        .filter(|v| v["kind"] == kind)
+        .map(|v| v["step"].as_u64().unwrap())
+        .collect()
+}
+
+fn read_replay(path: &Path) -> Dataset {
+    Dataset::read(path, ReadOptions { infos: true }).unwrap()
+}
+
+/// log π(tanh(u)) by the change of variables written out directly: the Gaussian density of
+/// u minus log(1 − tanh(u)²).
+fn direct_log_prob(mean: &[f64], log_std: &[f64], u: &[f64]) -> f64 {
+    let mut lp = 0.0;
+    for ((&m, &ls), &u) in mean.iter().zip(log_std).zip(u) {
+        let s = ls.exp();
+        lp += -0.5 * ((u - m) / s).powi(2) - ls - 0.5 * (2.0 * std::f64::consts::PI).ln();
+        lp -= (1.0 - u.tanh().powi(2)).ln();
+    }
+    lp
+}
+
+#[test]
+fn tanh_log_prob_correction_matches_the_direct_formula() {
+    let mut rng = ChaCha8Rng::seed_from_u64(1);
+    let (b, a) = (32, 3);
+    let mean: Vec<f32> = (0..b * a).map(|_| rng.random_range(-1.5..1.5)).collect();
+    let log_std: Vec<f32> = (0..b * a).map(|_| rng.random_range(-2.0..0.5)).collect();
+    let eps: Vec<f32> = (0..b * a).map(|_| rng.random_range(-2.0..2.0)).collect();
+    let dev = Device::Cpu;
+    let t = |v: &[f32]| Tensor::from_vec(v.to_vec(), (b, a), &dev).unwrap();
+    let u: Vec<f32> = (0..b * a)
+        .map(|i| mean[i] + log_std[i].exp() * eps[i])
+        .collect();
+    let got = sac::squashed_log_prob(&t(&eps), &t(&log_std), &t(&u))
+        .unwrap()
+        .to_vec1::<f32>()
+        .unwrap();
+    let f = |v: &[f32]| v.iter().map(|&x| x as f64).collect::<Vec<f64>>();
+    for (r, &g) in got.iter().enumerate() {
+        let s = r * a..(r + 1) * a;
+        let want = direct_log_prob(&f(&mean[s.clone()]), &f(&log_std[s.clone()]), &f(&u[s]));
+        assert!(
+            (g as f64 - want).abs() < 1e-3 * (1.0 + want.abs()),
+            "row {r}: {g} vs {want}"
+        );
+    }
+    // The stable form stays finite where tanh(u) rounds to ±1 and matches the asymptote
+    // log(1 − tanh²u) → ln 4 − 2|u|.
+    for u in [20.0, -35.0, 400.0] {
+        let v = log_one_minus_tanh_sq(u);
+        assert!(
+            (v - (4f64.ln() - 2.0 * f64::abs(u))).abs() < 1e-9,
+            "{u}: {v}"
+        );
+    }
+    let big = Tensor::new(&[[30f32, -30.0]], &dev).unwrap();
+    let v = sac::log_one_minus_tanh_sq(&big)
+        .unwrap()
+        .to_vec2::<f32>()
+        .unwrap();
+    assert!((v[0][0] - (4f32.ln() - 60.0)).abs() < 1e-4, "{v:?}");
+
+    // The plain-Rust sampler: same draw, same density.
+    let (m, ls) = ([0.3f32, -0.7], [-0.5f32, 0.2]);
+    let mut r1 = ChaCha8Rng::seed_from_u64(9);
+    let mut r2 = r1.clone();
+    let s = sample_tanh_gaussian(&m, &ls, &mut r1);
+    let z: Vec<f64> = (0..2)
+        .map(|_| rand_distr::Distribution::sample(&rand_distr::StandardNormal, &mut r2))
+        .collect();
+    let u: Vec<f64> = (0..2)
+        .map(|i| m[i] as f64 + (ls[i] as f64).exp() * z[i])
+        .collect();
+    for (a, u) in s.action.iter().zip(&u) {
+        assert!((a - u.tanh()).abs() < 1e-12);
+    }
+    let want = direct_log_prob(&f(&m), &f(&ls), &u);
+    assert!((s.log_prob - want).abs() < 1e-9, "{} vs {want}", s.log_prob);
+}
+
+#[test]
+fn targets_bootstrap_timeouts_but_not_terminals() {
+    let dev = Device::Cpu;
+    // Row 0 ends in a true termination, row 1 at the time limit, row 2 mid-episode.
+    let mut buf = ReplayBuffer::new(10, 1, 1, 1, 1);
+    for (terminal, timeout) in [(true, false), (false, true), (false, false)] {
+        buf.push(&ReplayRow {
+            obs: &[0.0],
+            action: &[0.0],
+            reward: 1.0,
+            next_obs: &[0.0],
+            terminal,
+            timeout,
+            qpos: &[0.0],
+            qvel: &[0.0],
+            log_prob: 0.0,
+        });
+    }
+    let batch = Batch::gather(&buf.data, &[0, 1, 2], &dev).unwrap();
+    assert_eq!(batch.done.to_vec1::<f32>().unwrap(), [1.0, 0.0, 0.0]);
+    let q_next = Tensor::new(&[10f32, 10.0, -4.0], &dev).unwrap();
+    let logp_next = Tensor::new(&[-1f32, 2.0, 0.5], &dev).unwrap();
+    let (alpha, gamma) = (0.2, 0.99);
+    let y = sac::soft_target(&batch.rew, &batch.done, &q_next, &logp_next, alpha, gamma)
+        .unwrap()
+        .to_vec1::<f32>()
+        .unwrap();
+    let want = [
+        1.0,
+        1.0 + gamma * (10.0 - alpha * 2.0),
+        1.0 + gamma * (-4.0 - alpha * 0.5),
+    ];
+    for (g, w) in y.iter().zip(want) {
+        assert!((*g as f64 - w).abs() < 1e-5, "{y:?} vs {want:?}");
+    }
+}
+
+#[test]
+fn replay_ring_buffer_keeps_the_newest_rows_in_order() {
+    let dir = tempfile::tempdir().unwrap();
+    let mut buf = ReplayBuffer::new(4, 1, 1, 1, 1);
+    for i in 0..7 {
+        let x = i as f64;
+        buf.push(&ReplayRow {
+            obs: &[x],
+            action: &[0.5],
+            reward: x,
+            next_obs: &[x + 1.0],
+            terminal: false,
+            timeout: i == 5,
+            qpos: &[x],
+            qvel: &[-x],
+            log_prob: -x,
+        });
+    }
+    assert_eq!(buf.len(), 4);
+    let path = dir.path().join("r.hdf5");
+    buf.write_hdf5(&path, &[]).unwrap();
+    let d = read_replay(&path);
+    assert_eq!(d.observations, [3.0, 4.0, 5.0, 6.0]);
+    assert_eq!(d.timeouts.as_deref().unwrap(), [false, false, true, false]);
+    assert_eq!(d.infos["qvel"].data, [-3.0, -4.0, -5.0, -6.0]);
+    // Read back as the buffer after step 6 (the file holds 7 steps): the last row dropped.
+    let back = ReplayBuffer::read_hdf5(&path, 4, 6, (1, 1, 1, 1)).unwrap();
+    assert_eq!(back.data.observations, [3.0, 4.0, 5.0]);
+    assert_eq!(back.inserted, 6);
+}
+
+#[test]
+fn sac_learns_pointmass_online() {
+    let random = train_support::random_policy_return(10);
+    let dir = tempfile::tempdir().unwrap();
+    let config = small_config("pointmass", 2500);
+    let summary = online::run(config, &opts(dir.path(), false)).unwrap();
+    let ret = summary.final_eval.unwrap().return_mean;
+    eprintln!("pointmass: random {random:.1}, SAC after 2500 steps {ret:.1}");
+    // Measured: random −160; seeds 0–3 reach −64, −64, −90, −60.
+    assert!(ret > random + 45.0, "SAC {ret:.1} vs random {random:.1}");
+    // α was tuned down from 1 and the log has the documented keys.
+    let lines = log_lines(dir.path());
+    let last_train = lines.iter().rev().find(|v| v["kind"] == "train").unwrap();
+    for key in [
+        "critic_loss",
+        "actor_loss",
+        "alpha",
+        "entropy",
+        "alpha_loss",
+        "steps_per_s",
+    ] {
+        assert!(last_train[key].is_number(), "{key} in {last_train}");
+    }
+    assert!(last_train["alpha"].as_f64().unwrap() < 0.9);
+    // Warm-up intervals have no losses.
+    let first = lines.iter().find(|v| v["kind"] == "train").unwrap();
+    assert!(first["critic_loss"].is_null(), "{first}");
+}
+
+#[test]
+fn replay_file_checkpoints_and_policy_loading() {
+    let dir = tempfile::tempdir().unwrap();
+    // Hopper with random actions falls within a few dozen steps: terminals, no timeouts.
+    let mut config = small_config("hopper", 400);
+    config.warmup = 350;
+    config.checkpoint_every = 200;
+    config.eval_episodes = 2;
+    let dump = dir.path().join("dump.hdf5");
+    let run_dir = dir.path().join("run");
+    let mut o = opts(&run_dir, false);
+    o.dump_replay = Some(dump.clone());
+    online::run(config.clone(), &o).unwrap();
+
+    let d = read_replay(&run_dir.join("replay.hdf5"));
+    assert_eq!(d.len(), 400);
+    assert_eq!(d.metadata["metadata/algorithm"], "sac");
+    let timeouts = d.timeouts.clone().unwrap();
+    assert!(timeouts.iter().all(|&t| !t));
+    let terminals = d.terminals.iter().filter(|&&t| t).count();
+    let lines = log_lines(&run_dir);
+    assert!(terminals > 3);
+    assert_eq!(terminals, steps_of(&lines, "episode").len());
+    // Row t is env step t: within an episode the next row starts where this one ended.
+    let next = d.next_observations.as_ref().unwrap();
+    for t in 0..d.len() - 1 {
+        if !d.terminals[t] {
+            assert_eq!(
+                next[t * 11..(t + 1) * 11],
+                d.observations[(t + 1) * 11..(t + 2) * 11]
+            );
+        }
+    }
+    // Warm-up rows carry the uniform density, learned-policy rows their own.
+    let logp = &d.infos["action_log_probs"].data;
+    assert!((logp[0] as f64 + 3.0 * std::f64::consts::LN_2).abs() < 1e-6);
+    assert!(logp[399] as f64 != logp[0] as f64);
+    assert_eq!(d.infos["qpos"].width, 6);
+    let dumped = read_replay(&dump);
+    assert_eq!(dumped.observations, d.observations);
+    assert_eq!(dumped.terminals, d.terminals);
+
+    // Checkpoints: every one kept, SAC metadata, loadable as a policy.
+    for step in [200, 400] {
+        assert!(run_dir.join(format!("ckpt_{step}.safetensors")).is_file());
+    }
+    let fin = run_dir.join("final.safetensors");
+    let h = read_header(&fin).unwrap();
+    assert_eq!(
+        (
+            h.env.as_str(),
+            h.obs_dim,
+            h.act_dim,
+            h.algo.as_str(),
+            h.step
+        ),
+        ("hopper", 11, 3, "sac", 400)
+    );
+    let err = read_info(&fin).unwrap_err().to_string();
+    assert!(err.contains("SAC checkpoint"), "{err}");
+    let policy = reg::algo::load_policy(&fin).unwrap();
+    assert_eq!((policy.obs_dim(), policy.act_dim()), (11, 3));
+    assert!(policy.describe().starts_with("sac"));
+    // The loaded policy is the trained actor: deterministic action = tanh(mean).
+    let (learner, _) = SacLearner::load(&fin, &Device::Cpu).unwrap();
+    let obs: Vec<f64> = d.observations[..11].iter().map(|&x| x as f64).collect();
+    let x = Tensor::from_vec(d.observations[..11].to_vec(), (1, 11), &Device::Cpu).unwrap();
+    let (mean, log_std) = learner.nets.actor.forward(&x).unwrap();
+    let mean = mean.flatten_all().unwrap().to_vec1::<f32>().unwrap();
+    let log_std = log_std.flatten_all().unwrap().to_vec1::<f32>().unwrap();
+    let act = policy.act_deterministic(&obs).pop().unwrap();
+    let plain = TanhGaussianPolicy::from_actor(&learner.nets.actor, 11, String::new()).unwrap();
+    let (pm, pls) = plain.mean_log_std(&obs);
+    for i in 0..3 {
+        assert!(
+            (act[i] - (mean[i] as f64).tanh()).abs() < 1e-5,
+            "{act:?} vs {mean:?}"
+        );
+        assert!((pm[i] - mean[i]).abs() < 1e-5 && (pls[i] - log_std[i]).abs() < 1e-5);
+        assert!(log_std[i] >= -5.0 && log_std[i] <= 2.0);
+    }
+    // reg-eval runs on it.
+    let out = Command::new(env!("CARGO_BIN_EXE_reg-eval"))
+        .args(["--env", "hopper", "--episodes", "2", "--json", "--ckpt"])
+        .arg(&fin)
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let v: Value = serde_json::from_slice(&out.stdout).unwrap();
+    assert!(v["score_mean"].is_number(), "{v}");
+}
+
+#[test]
+fn resume_continues_after_an_interruption() {
+    let dir = tempfile::tempdir().unwrap();
+    let mut config = small_config("pointmass", 600);
+    config.checkpoint_every = 250;
+    config.eval_episodes = 2;
+    online::run(config.clone(), &opts(dir.path(), false)).unwrap();
+    let before = read_replay(&dir.path().join("replay.hdf5"));
+    // A fresh run refuses the directory.
+    let err = online::run(config.clone(), &opts(dir.path(), false))
+        .unwrap_err()
+        .to_string();
+    assert!(err.contains("already holds a run"), "{err}");
+
+    // Interrupted after step 250's checkpoint, mid-episode (replay.hdf5 is newer).
+    for f in ["final.safetensors", "ckpt_500.safetensors"] {
+        std::fs::remove_file(dir.path().join(f)).unwrap();
+    }
+    let summary = online::run(config.clone(), &opts(dir.path(), true)).unwrap();
+    assert_eq!((summary.resumed_from, summary.steps), (Some(250), 600));
+
+    let after = read_replay(&dir.path().join("replay.hdf5"));
+    assert_eq!(after.len(), 600);
+    assert_eq!(
+        after.observations[..250 * 4],
+        before.observations[..250 * 4]
+    );
+    assert_eq!(after.actions[..250 * 2], before.actions[..250 * 2]);
+    // The interrupted episode ends unmarked at row 249; D4RL's split still finds it.
+    assert!(!after.terminals[249] && !after.timeout(249));
+    // (Episode ranges index the kept transitions: the timeout rows 99 and 199 are dropped.)
+    let episodes = after.episodes();
+    assert!(episodes.iter().any(|r| r.end == 250 - 2), "{episodes:?}");
+
+    let lines = log_lines(dir.path());
+    let train = steps_of(&lines, "train");
+    assert_eq!(train, (1..=6).map(|k| k * 100).collect::<Vec<u64>>());
+    assert_eq!(steps_of(&lines, "eval"), [250, 500, 600]);
+    // Episodes of 100 steps: 100 and 200 before; after the reset at 250: 350, 450, 550.
+    assert_eq!(steps_of(&lines, "episode"), [100, 200, 350, 450, 550]);
+    let h = read_header(&dir.path().join("final.safetensors")).unwrap();
+    assert_eq!(h.step, 600);
+    // Raising --steps continues from final.safetensors.
+    let mut more = config.clone();
+    more.steps = 700;
+    let s = online::run(more, &opts(dir.path(), true)).unwrap();
+    assert_eq!((s.resumed_from, s.steps), (Some(600), 700));
+    // Other hyperparameters are refused.
+    let mut other = config;
+    other.steps = 800;
+    other.gamma = 0.9;
+    let err = online::run(other, &opts(dir.path(), true))
+        .unwrap_err()
+        .to_string();
+    assert!(err.contains("gamma"), "{err}");
+}
+
+fn reg(args: &[&str]) -> Output {
+    Command::new(env!("CARGO_BIN_EXE_reg"))
+        .args(args)
+        .output()
+        .unwrap()
+}
+
+#[test]
+fn cli_runs_and_rejects_bad_flags() {
+    let dir = tempfile::tempdir().unwrap();
+    let out_dir = dir.path().join("run");
+    let out = out_dir.to_str().unwrap();
+    let bad = |args: &[&str], expect: &str| {
+        let o = reg(args);
+        let err = String::from_utf8_lossy(&o.stderr).to_string();
+        assert!(!o.status.success(), "{args:?} succeeded");
+        assert!(err.contains(expect), "{args:?}: {err}");
+    };
+    bad(
+        &["sac", "--env", "pointmass", "--steps", "0", "--out", out],
+        "--steps must be at least 1",
+    );
+    bad(
+        &["sac", "--env", "hoper", "--steps", "10", "--out", out],
+        "unknown environment",
+    );
+    bad(
+        &[
+            "sac",
+            "--env",
+            "pointmass",
+            "--batch-size",
+            "0",
+            "--out",
+            out,
+        ],
+        "--batch-size",
+    );
+    bad(
+        &["sac", "--env", "pointmass", "--steps", "x", "--out", out],
+        "invalid value",
+    );
+    let args = [
+        "sac",
+        "--env",
+        "hopper",
+        "--steps",
+        "150",
+        "--warmup",
+        "100",
+        "--batch-size",
+        "16",
+        "--eval-episodes",
+        "1",
+        "--log-every",
+        "50",
+        "--quiet",
+        "--out",
+        out,
+    ];
+    let o = reg(&args);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let cfg: SacConfig =
+        serde_json::from_str(&std::fs::read_to_string(out_dir.join("config.json")).unwrap())
+            .unwrap();
+    assert_eq!((cfg.steps, cfg.warmup, cfg.batch_size), (150, 100, 16));
+    assert_eq!(cfg.hidden, [256, 256]);
+    // `reg plot` draws the run like an offline one (it plots normalized scores: hopper).
+    let png = dir.path().join("curves.png");
+    let o = reg(&["plot", "--out", png.to_str().unwrap(), out]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    assert!(png.is_file());
+    bad(&args, "already holds a run");
+    bad(
+        &["sac", "--env", "pointmass", "--resume", "--out", out],
+        "trains on env hopper",
+    );
+}
