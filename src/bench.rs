@@ -690,16 +690,18 @@ pub fn eval_benchmarks(config: &EvalBenchConfig) -> Result<Vec<Measurement>, Ben
         let steps = config.episodes * config.steps_per_env;
         best = best.max(steps as f64 / start.elapsed().as_secs_f64());
     }
+    // The configuration both rows of the policy rollouts share.
+    let rollout_config = [
+        ("env", config.env.clone()),
+        ("policy", source.clone()),
+        ("envs", config.episodes.to_string()),
+        ("steps_per_env", config.steps_per_env.to_string()),
+        ("threads", rayon::current_num_threads().to_string()),
+        ("repeats", config.repeats.max(1).to_string()),
+    ];
     out.push(Measurement::new(
         "policy_env_step",
-        &[
-            ("env", config.env.clone()),
-            ("policy", source.clone()),
-            ("envs", config.episodes.to_string()),
-            ("steps_per_env", config.steps_per_env.to_string()),
-            ("threads", rayon::current_num_threads().to_string()),
-            ("repeats", config.repeats.max(1).to_string()),
-        ],
+        &rollout_config,
         best,
         "env steps/s",
     ));
@@ -733,14 +735,7 @@ pub fn eval_benchmarks(config: &EvalBenchConfig) -> Result<Vec<Measurement>, Ben
     }
     out.push(Measurement::new(
         "policy_mj_step_per_frame_skip",
-        &[
-            ("env", config.env.clone()),
-            ("policy", source.clone()),
-            ("envs", config.episodes.to_string()),
-            ("steps_per_env", config.steps_per_env.to_string()),
-            ("threads", rayon::current_num_threads().to_string()),
-            ("repeats", config.repeats.max(1).to_string()),
-        ],
+        &rollout_config,
         best,
         "env steps/s",
     ));
