@@ -227,20 +227,7 @@ impl ReplayBuffer {
     pub fn write_hdf5(&self, path: &Path, meta: &[(&str, MetaValue)]) -> Result<(), DataError> {
         let (od, ad) = (self.data.obs_dim, self.data.act_dim);
         let mut w = DatasetWriter::create(path)?;
-        let columns: [(&str, usize, bool); 9] = [
-            ("observations", od, false),
-            ("next_observations", od, false),
-            ("actions", ad, false),
-            ("rewards", 0, false),
-            ("terminals", 0, true),
-            ("timeouts", 0, true),
-            ("infos/qpos", self.nq, false),
-            ("infos/qvel", self.nv, false),
-            ("infos/action_log_probs", 0, false),
-        ];
-        for (key, width, boolean) in columns {
-            w.add_column(key, width, boolean)?;
-        }
+        crate::data::collect::add_rollout_columns(&mut w, od, ad, self.nq, self.nv)?;
         let d = &self.data;
         for r in self.segments() {
             if r.is_empty() {

@@ -96,6 +96,33 @@ fn f32s(x: &[f64]) -> impl Iterator<Item = f32> + '_ {
     x.iter().map(|&v| v as f32)
 }
 
+/// Declares the columns of a recorded rollout in D4RL's layout (the ones
+/// `collect_data.py` writes; AntMaze's `infos/goal` comes on top): shared by `reg collect`
+/// and the SAC replay buffer.
+pub fn add_rollout_columns(
+    w: &mut DatasetWriter,
+    obs_dim: usize,
+    act_dim: usize,
+    nq: usize,
+    nv: usize,
+) -> Result<(), DataError> {
+    let columns: [(&str, usize, bool); 9] = [
+        ("observations", obs_dim, false),
+        ("next_observations", obs_dim, false),
+        ("actions", act_dim, false),
+        ("rewards", 0, false),
+        ("terminals", 0, true),
+        ("timeouts", 0, true),
+        ("infos/qpos", nq, false),
+        ("infos/qvel", nv, false),
+        ("infos/action_log_probs", 0, false),
+    ];
+    for (key, width, boolean) in columns {
+        w.add_column(key, width, boolean)?;
+    }
+    Ok(())
+}
+
 /// Rolls `policy` in `env` and writes the dataset to `out` (through a temporary file renamed
 /// when complete). `progress` is called with the number of rows done so far.
 pub fn collect(
@@ -161,15 +188,7 @@ pub fn collect_with_metadata(
     let max_steps = env.max_steps();
 
     let mut w = DatasetWriter::create(out)?;
-    w.add_column("observations", obs_dim, false)?;
-    w.add_column("next_observations", obs_dim, false)?;
-    w.add_column("actions", act_dim, false)?;
-    w.add_column("rewards", 0, false)?;
-    w.add_column("terminals", 0, true)?;
-    w.add_column("timeouts", 0, true)?;
-    w.add_column("infos/qpos", nq, false)?;
-    w.add_column("infos/qvel", nv, false)?;
-    w.add_column("infos/action_log_probs", 0, false)?;
+    add_rollout_columns(&mut w, obs_dim, act_dim, nq, nv)?;
     if has_goal {
         w.add_column("infos/goal", 2, false)?;
     }
