@@ -36,6 +36,7 @@
 
 use crate::algo::checkpoint::write_atomic;
 use crate::algo::config::{dataset_name, preset};
+use crate::algo::runlog::EvalRecord;
 use crate::algo::trainer::latest_checkpoint;
 use crate::algo::{Algo, AlgoError, PgBaseline};
 use serde::{Deserialize, Serialize};
@@ -552,39 +553,13 @@ pub fn write_summary(
             ),
         });
     }
-    let log_path = run.dir.join("log.jsonl");
-    let text = std::fs::read_to_string(&log_path).map_err(io_err(&log_path))?;
-    let mut final_eval: Option<Value> = None;
-    let (mut steps, mut seconds) = (0.0, 0.0);
-    for (i, line) in text
-        .lines()
-        .enumerate()
-        .filter(|(_, l)| !l.trim().is_empty())
-    {
-        let v: Value = serde_json::from_str(line).map_err(|e| SweepError::Content {
-            path: log_path.clone(),
-            message: format!("line {}: not JSON: {e}", i + 1),
+    let log =
+        crate::algo::runlog::read(&run.dir.join("log.jsonl")).map_err(|e| SweepError::Content {
+            path: e.path.clone(),
+            message: format!("line {}: {}", e.line, e.message),
         })?;
-        let num = |k: &str| v.get(k).and_then(Value::as_f64);
-        match v.get("kind").and_then(Value::as_str) {
-            Some("eval") if num("step") == Some(run.steps as f64) => final_eval = Some(v),
-            Some("train") => {
-                if let (Some(n), Some(rate)) = (num("interval_steps"), num("steps_per_s")) {
-                    if rate > 0.0 {
-                        steps += n;
-                        seconds += n / rate;
-                    }
-                }
-            }
-            _ => {}
-        }
-    }
-    let eval = |k: &str| {
-        final_eval
-            .as_ref()
-            .and_then(|v| v.get(k))
-            .and_then(Value::as_f64)
-    };
+    let final_eval = log.eval.iter().rev().find(|e| e.step == run.steps as u64);
+    let eval = |f: fn(&EvalRecord) -> Option<f64>| final_eval.and_then(f);
     let summary = RunSummary {
         dataset: run.dataset.clone(),
         dataset_path: run.dataset_path.clone(),
@@ -592,14 +567,14 @@ pub fn write_summary(
         algo: run.algo,
         seed: run.seed,
         steps: run.steps,
-        score_mean: eval("score_mean"),
-        score_std: eval("score_std"),
-        return_mean: eval("return_mean"),
-        return_std: eval("return_std"),
-        eval_episodes: eval("episodes").map(|n| n as usize),
+        score_mean: eval(|e| e.score_mean),
+        score_std: eval(|e| e.score_std),
+        return_mean: eval(|e| e.return_mean),
+        return_std: eval(|e| e.return_std),
+        eval_episodes: final_eval.and_then(|e| e.episodes).map(|n| n as usize),
         hyperparameters,
         wall_seconds,
-        steps_per_s: (seconds > 0.0).then(|| steps / seconds),
+        steps_per_s: log.steps_per_s(),
         reg_version: env!("CARGO_PKG_VERSION").to_string(),
         command,
     };

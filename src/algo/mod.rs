@@ -21,6 +21,7 @@ pub mod online;
 pub mod policy;
 pub mod reg;
 mod run_dir;
+pub mod runlog;
 pub mod sac;
 pub mod trainer;
 

@@ -230,29 +230,25 @@ fn read_text(path: &Path, what: &str) -> Result<String, RecipeError> {
 
 /// `(step, return_mean, score_mean)` of every eval line of a `log.jsonl`, by step.
 fn read_evals(log_path: &Path) -> Result<Vec<(usize, f64, Option<f64>)>, RecipeError> {
-    let text = read_text(log_path, "the run's log")?;
+    let log = crate::algo::runlog::read(log_path).map_err(|e| {
+        let detail = match e.line {
+            0 => e.message,
+            line => format!("line {line}: {}", e.message),
+        };
+        run_err(log_path, detail)
+    })?;
     let mut evals = Vec::new();
-    for (i, line) in text.lines().enumerate() {
-        if line.trim().is_empty() {
-            continue;
-        }
-        let bad = |detail: String| run_err(log_path, format!("line {}: {detail}", i + 1));
-        let v: serde_json::Value =
-            serde_json::from_str(line).map_err(|e| bad(format!("not valid JSON: {e}")))?;
-        if v.get("kind").and_then(|k| k.as_str()) != Some("eval") {
-            continue;
-        }
-        let step = v
-            .get("step")
-            .and_then(|s| s.as_u64())
-            .ok_or_else(|| bad("eval record without an integer \"step\"".into()))?;
-        let return_mean = v
-            .get("return_mean")
-            .and_then(|r| r.as_f64())
-            .filter(|r| r.is_finite())
-            .ok_or_else(|| bad("eval record without a finite \"return_mean\"".into()))?;
-        let score_mean = v.get("score_mean").and_then(|s| s.as_f64());
-        evals.push((step as usize, return_mean, score_mean));
+    for e in &log.eval {
+        let return_mean = e.return_mean.filter(|r| r.is_finite()).ok_or_else(|| {
+            run_err(
+                log_path,
+                format!(
+                    "line {}: eval record without a finite \"return_mean\"",
+                    e.line
+                ),
+            )
+        })?;
+        evals.push((e.step as usize, return_mean, e.score_mean));
     }
     if evals.is_empty() {
         return Err(run_err(log_path, "has no \"kind\":\"eval\" records"));

@@ -1,13 +1,8 @@
 //! Learning curves of training runs.
 //!
 //! A run folder holds `config.json` (the resolved training configuration: at least `algo`,
-//! `seed`, `dataset` and/or `env`, `alpha`, `lambda`; other keys are ignored) and `log.jsonl`,
-//! one JSON object per line:
-//! - `{"kind":"train","step",...,"cos_wbc_pg","g_wbc_norm","g_pg_norm",...}`: losses and the
-//!   OPG diagnostics;
-//! - `{"kind":"eval","step","score_mean","score_std",...,"scores":[...]}`: an evaluation.
-//!
-//! Lines of other kinds and keys not read here are ignored; missing numbers may be `null`.
+//! `seed`, `dataset` and/or `env`, `alpha`, `lambda`; other keys are ignored) and `log.jsonl`
+//! (read by [`crate::algo::runlog`]; every eval line must have a `score_mean` here).
 //! [`group_runs`] groups runs by task and algorithm (REG with λ = 0 is its own group,
 //! `reg (λ=0)`), [`score_curve`] and [`train_curve`] average over the runs (seeds) of a group,
 //! and [`draw_learning_curves`] draws normalized score vs steps (mean ± std band over seeds)
@@ -17,59 +12,14 @@ use super::{
     draw_err, ensure_font, ensure_parent, format_step, padded_range, series_color, PlotError,
     Result, FONT_FAMILY,
 };
+use crate::algo::runlog;
 use plotters::coord::combinators::IntoLogRange;
 use plotters::prelude::*;
 use serde_json::Value;
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 
-/// One `"kind":"train"` line of `log.jsonl`.
-#[derive(Debug, Clone, PartialEq)]
-pub struct TrainRecord {
-    /// Gradient step.
-    pub step: u64,
-    /// Value loss.
-    pub value_loss: Option<f64>,
-    /// Policy loss.
-    pub policy_loss: Option<f64>,
-    /// Critic loss.
-    pub critic_loss: Option<f64>,
-    /// ‖g_wbc‖ (REG).
-    pub g_wbc_norm: Option<f64>,
-    /// ‖g_pg‖ (REG).
-    pub g_pg_norm: Option<f64>,
-    /// cos(g_wbc, g_pg) (REG).
-    pub cos_wbc_pg: Option<f64>,
-    /// Fraction of the batch with a positive WBC weight.
-    pub pos_weight_frac: Option<f64>,
-    /// Policy learning rate.
-    pub lr_policy: Option<f64>,
-    /// Value learning rate.
-    pub lr_value: Option<f64>,
-    /// Critic learning rate.
-    pub lr_critic: Option<f64>,
-    /// Training speed.
-    pub steps_per_s: Option<f64>,
-}
-
-/// One `"kind":"eval"` line of `log.jsonl`.
-#[derive(Debug, Clone, PartialEq)]
-pub struct EvalRecord {
-    /// Gradient step at which the policy was evaluated.
-    pub step: u64,
-    /// Mean D4RL normalized score over the episodes.
-    pub score_mean: f64,
-    /// Its standard deviation over the episodes.
-    pub score_std: Option<f64>,
-    /// Mean undiscounted return.
-    pub return_mean: Option<f64>,
-    /// Its standard deviation.
-    pub return_std: Option<f64>,
-    /// Number of episodes.
-    pub episodes: Option<u64>,
-    /// Per-episode normalized scores.
-    pub scores: Vec<f64>,
-}
+pub use crate::algo::runlog::{EvalRecord, TrainRecord};
 
 /// What `config.json` says about a run (the keys the figures need).
 #[derive(Debug, Clone, PartialEq)]
@@ -186,113 +136,22 @@ pub fn parse_config(path: &Path, text: &str) -> Result<RunInfo> {
     })
 }
 
-/// Parses the text of a `log.jsonl` (`path` is only used in errors) into its train and eval lines.
+/// Parses the text of a `log.jsonl` (`path` is only used in errors) into its train and eval
+/// lines; an eval line without a `score_mean` is an error (the figures plot it).
 pub fn parse_log(path: &Path, text: &str) -> Result<(Vec<TrainRecord>, Vec<EvalRecord>)> {
-    let mut train = Vec::new();
-    let mut eval = Vec::new();
-    for (i, line) in text.lines().enumerate() {
-        let bad = |msg: String| PlotError::Parse {
-            path: path.to_path_buf(),
-            line: i + 1,
-            msg,
-        };
-        if line.trim().is_empty() {
-            continue;
-        }
-        let value: Value =
-            serde_json::from_str(line).map_err(|e| bad(format!("not valid JSON: {e}")))?;
-        let kind = match value.get("kind") {
-            Some(Value::String(k)) => k.clone(),
-            Some(other) => return Err(bad(format!("key `kind`: expected a string, got {other}"))),
-            None => {
-                return Err(bad(
-                    "missing key `kind` (expected \"train\" or \"eval\")".into()
-                ))
-            }
-        };
-        let fields = Fields {
-            obj: value
-                .as_object()
-                .ok_or_else(|| bad("expected a JSON object".into()))?,
-        };
-        let err = |e: String| bad(format!("{kind} line: {e}"));
-        match kind.as_str() {
-            "train" => train.push(TrainRecord {
-                step: fields.step().map_err(err)?,
-                value_loss: fields.opt("value_loss").map_err(err)?,
-                policy_loss: fields.opt("policy_loss").map_err(err)?,
-                critic_loss: fields.opt("critic_loss").map_err(err)?,
-                g_wbc_norm: fields.opt("g_wbc_norm").map_err(err)?,
-                g_pg_norm: fields.opt("g_pg_norm").map_err(err)?,
-                cos_wbc_pg: fields.opt("cos_wbc_pg").map_err(err)?,
-                pos_weight_frac: fields.opt("pos_weight_frac").map_err(err)?,
-                lr_policy: fields.opt("lr_policy").map_err(err)?,
-                lr_value: fields.opt("lr_value").map_err(err)?,
-                lr_critic: fields.opt("lr_critic").map_err(err)?,
-                steps_per_s: fields.opt("steps_per_s").map_err(err)?,
-            }),
-            "eval" => eval.push(EvalRecord {
-                step: fields.step().map_err(err)?,
-                score_mean: fields
-                    .opt("score_mean")
-                    .and_then(|v| {
-                        v.ok_or_else(|| "missing key `score_mean` (expected a number)".to_string())
-                    })
-                    .map_err(err)?,
-                score_std: fields.opt("score_std").map_err(err)?,
-                return_mean: fields.opt("return_mean").map_err(err)?,
-                return_std: fields.opt("return_std").map_err(err)?,
-                episodes: fields.opt("episodes").map_err(err)?.map(|v| v as u64),
-                scores: fields.scores().map_err(err)?,
-            }),
-            _ => {} // other kinds (e.g. a future "info" line) are not plotted
-        }
+    let parse_err = |line: usize, msg: String| PlotError::Parse {
+        path: path.to_path_buf(),
+        line,
+        msg,
+    };
+    let log = runlog::parse(path, text).map_err(|e| parse_err(e.line, e.message))?;
+    if let Some(e) = log.eval.iter().find(|e| e.score_mean.is_none()) {
+        return Err(parse_err(
+            e.line,
+            "eval line: missing key `score_mean` (expected a number)".into(),
+        ));
     }
-    Ok((train, eval))
-}
-
-/// Typed access to the keys of one log line, with messages naming the key.
-struct Fields<'a> {
-    obj: &'a serde_json::Map<String, Value>,
-}
-
-impl Fields<'_> {
-    fn step(&self) -> std::result::Result<u64, String> {
-        match self.obj.get("step") {
-            Some(v) => v
-                .as_u64()
-                .ok_or_else(|| format!("key `step`: expected an unsigned integer, got {v}")),
-            None => Err("missing key `step` (expected an unsigned integer)".into()),
-        }
-    }
-
-    /// A number, or `None` when the key is missing or `null` (how JSON writes NaN).
-    fn opt(&self, key: &str) -> std::result::Result<Option<f64>, String> {
-        match self.obj.get(key) {
-            None | Some(Value::Null) => Ok(None),
-            Some(Value::Number(n)) => Ok(n.as_f64()),
-            Some(other) => Err(format!("key `{key}`: expected a number, got {other}")),
-        }
-    }
-
-    fn scores(&self) -> std::result::Result<Vec<f64>, String> {
-        match self.obj.get("scores") {
-            None | Some(Value::Null) => Ok(Vec::new()),
-            Some(Value::Array(a)) => a
-                .iter()
-                .map(|v| match v {
-                    Value::Number(n) => n
-                        .as_f64()
-                        .ok_or_else(|| format!("key `scores`: bad number {n}")),
-                    Value::Null => Ok(f64::NAN),
-                    other => Err(format!("key `scores`: expected numbers, got {other}")),
-                })
-                .collect(),
-            Some(other) => Err(format!(
-                "key `scores`: expected an array of numbers, got {other}"
-            )),
-        }
-    }
+    Ok((log.train, log.eval))
 }
 
 /// Runs that are averaged into one curve.
@@ -411,8 +270,10 @@ pub fn score_curve(runs: &[&Run]) -> Curve {
     let mut points: BTreeMap<u64, Vec<f64>> = BTreeMap::new();
     for run in runs {
         let mut last: BTreeMap<u64, f64> = BTreeMap::new();
-        for e in run.eval.iter().filter(|e| e.score_mean.is_finite()) {
-            last.insert(e.step, e.score_mean);
+        for e in &run.eval {
+            if let Some(score) = e.score_mean.filter(|s| s.is_finite()) {
+                last.insert(e.step, score);
+            }
         }
         for (step, v) in last {
             points.entry(step).or_default().push(v);
