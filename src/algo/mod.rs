@@ -15,6 +15,7 @@ pub mod bc;
 pub mod checkpoint;
 pub mod config;
 pub mod fused;
+pub mod inspect;
 pub mod iql;
 pub mod networks;
 pub mod online;

@@ -1,0 +1,226 @@
+//! A trained critic seen through a dataset: for every transition, `q = min(Q1', Q2')(s, a)`,
+//! `V(s)`, the weight the run's algorithm gives it in its policy loss (REG
+//! [`super::reg::wbc_weights`], IQL [`super::iql::awr_weights`]), and what the data says
+//! about it (reward, discounted return-to-go, time step, steps left before a fall). Grouped
+//! shares of data and weight show what weighted behaviour cloning imitates more than BC
+//! does (`examples/advantage_by_time.rs`, docs/RESULTS.md).
+
+use super::{iql, reg, Algo, AlgoError, Learner};
+use crate::data::Transitions;
+use candle_core::Tensor;
+use std::ops::Range;
+
+/// One transition as the critic and the data see it.
+#[derive(Debug, Clone, PartialEq)]
+pub struct CriticRow {
+    /// Steps from this transition to the end of an episode that ends in a terminal (1 for
+    /// the terminal transition itself); `None` in an episode that does not end in one.
+    pub steps_to_fall: Option<usize>,
+    /// Time step within the episode (0 first).
+    pub t: usize,
+    /// Reward (as trained on: after preprocessing).
+    pub reward: f32,
+    /// `sum_k γ^k r_{t+k}` to the episode's end (a lower bound where the episode was cut
+    /// rather than ended by a fall).
+    pub return_to_go: f32,
+    /// `min(Q1', Q2')(s, a)`.
+    pub q: f32,
+    /// `V(s)`.
+    pub v: f32,
+    /// The policy-loss weight of the learner's algorithm.
+    pub weight: f32,
+}
+
+/// Transitions evaluated per forward pass.
+const CHUNK: usize = 8192;
+
+/// [`CriticRow`]s of every transition in `episodes` (ranges into `data`, as
+/// [`crate::data::Dataset::into_transitions`] returns them), in episode order. BC has no
+/// critic and is refused.
+pub fn critic_rows(
+    learner: &Learner,
+    data: &Transitions,
+    episodes: &[Range<usize>],
+) -> Result<Vec<CriticRow>, AlgoError> {
+    let c = &learner.config;
+    if c.algo == Algo::Bc {
+        return Err(AlgoError::Config(
+            "a BC run trains no critic: nothing to inspect".into(),
+        ));
+    }
+    if (data.obs_dim, data.act_dim) != (learner.obs_dim, learner.act_dim) {
+        return Err(AlgoError::Data {
+            dataset: c.dataset.clone(),
+            message: format!(
+                "observations/actions are {}/{} wide, the checkpoint's networks take {}/{}",
+                data.obs_dim, data.act_dim, learner.obs_dim, learner.act_dim
+            ),
+        });
+    }
+    let (od, ad, n) = (data.obs_dim, data.act_dim, data.len());
+    let (mut q, mut v, mut w) = (
+        Vec::with_capacity(n),
+        Vec::with_capacity(n),
+        Vec::with_capacity(n),
+    );
+    for start in (0..n).step_by(CHUNK) {
+        let end = (start + CHUNK).min(n);
+        let rows = end - start;
+        let dev = &learner.device;
+        let obs = Tensor::from_slice(&data.observations[start * od..end * od], (rows, od), dev)?;
+        let act = Tensor::from_slice(&data.actions[start * ad..end * ad], (rows, ad), dev)?;
+        let qc = learner.nets.q_target_min(&obs, &act)?;
+        let vc = learner.nets.v(&obs)?;
+        let wc = match c.algo {
+            Algo::Iql => iql::awr_weights(&qc, &vc, c.beta, c.max_weight)?,
+            _ => reg::wbc_weights(&qc, &vc, c.max_weight)?,
+        };
+        q.extend(qc.to_vec1::<f32>()?);
+        v.extend(vc.to_vec1::<f32>()?);
+        w.extend(wc.to_vec1::<f32>()?);
+    }
+    let gamma = c.gamma as f32;
+    let mut out = Vec::with_capacity(n);
+    for ep in episodes {
+        let fell = data.dones[ep.end - 1] > 0.5;
+        let mut ret = vec![0.0f32; ep.len()];
+        let mut g = 0.0f32;
+        for i in ep.clone().rev() {
+            g = data.rewards[i] + gamma * g;
+            ret[i - ep.start] = g;
+        }
+        for i in ep.clone() {
+            out.push(CriticRow {
+                steps_to_fall: fell.then_some(ep.end - i),
+                t: i - ep.start,
+                reward: data.rewards[i],
+                return_to_go: ret[i - ep.start],
+                q: q[i],
+                v: v[i],
+                weight: w[i],
+            });
+        }
+    }
+    Ok(out)
+}
+
+/// Means over one group of rows, and its shares of the data and of the total weight.
+#[derive(Debug, Clone, PartialEq)]
+pub struct GroupStats {
+    /// What the group is (`"21-50"`, `"never falls"`).
+    pub label: String,
+    /// Rows in the group.
+    pub rows: usize,
+    /// Its fraction of all rows.
+    pub data_share: f64,
+    /// Its fraction of the summed weight.
+    pub weight_share: f64,
+    /// Mean reward.
+    pub reward: f64,
+    /// Mean return-to-go.
+    pub return_to_go: f64,
+    /// Mean q.
+    pub q: f64,
+    /// Mean V.
+    pub v: f64,
+    /// Mean `q − V`.
+    pub gap: f64,
+    /// Fraction with a positive weight.
+    pub positive: f64,
+}
+
+impl GroupStats {
+    /// `weight_share / data_share`: above 1, weighted BC imitates the group more than BC.
+    pub fn ratio(&self) -> f64 {
+        self.weight_share / self.data_share
+    }
+}
+
+/// [`GroupStats`] of the rows `select` picks (`None` if it picks none).
+pub fn group_stats(
+    rows: &[CriticRow],
+    label: &str,
+    select: impl Fn(&CriticRow) -> bool,
+) -> Option<GroupStats> {
+    let total_w: f64 = rows.iter().map(|r| r.weight as f64).sum();
+    let g: Vec<&CriticRow> = rows.iter().filter(|r| select(r)).collect();
+    if g.is_empty() {
+        return None;
+    }
+    let m = g.len() as f64;
+    let mean = |f: fn(&CriticRow) -> f32| g.iter().map(|r| f(r) as f64).sum::<f64>() / m;
+    Some(GroupStats {
+        label: label.to_string(),
+        rows: g.len(),
+        data_share: m / rows.len() as f64,
+        weight_share: g.iter().map(|r| r.weight as f64).sum::<f64>() / total_w,
+        reward: mean(|r| r.reward),
+        return_to_go: mean(|r| r.return_to_go),
+        q: mean(|r| r.q),
+        v: mean(|r| r.v),
+        gap: mean(|r| r.q - r.v),
+        positive: mean(|r| (r.weight > 0.0) as u8 as f32),
+    })
+}
+
+/// Groups by steps left before the fall (1-5, 6-20, 21-50, 51-100, 101-200, 201-400, > 400),
+/// then the episodes that never fall.
+pub fn by_steps_to_fall(rows: &[CriticRow]) -> Vec<GroupStats> {
+    let mut out: Vec<GroupStats> = [
+        ("1-5", 1, 5),
+        ("6-20", 6, 20),
+        ("21-50", 21, 50),
+        ("51-100", 51, 100),
+        ("101-200", 101, 200),
+        ("201-400", 201, 400),
+        ("> 400", 401, usize::MAX),
+    ]
+    .into_iter()
+    .filter_map(|(label, lo, hi)| {
+        group_stats(rows, label, |r| {
+            r.steps_to_fall.is_some_and(|k| (lo..=hi).contains(&k))
+        })
+    })
+    .collect();
+    out.extend(group_stats(rows, "never falls", |r| {
+        r.steps_to_fall.is_none()
+    }));
+    out
+}
+
+/// Groups by time step within the episode (0-49, 50-99, 100-199, 200-399, ≥ 400), then all.
+pub fn by_time_step(rows: &[CriticRow]) -> Vec<GroupStats> {
+    let mut out: Vec<GroupStats> = [
+        ("0-49", 0, 49),
+        ("50-99", 50, 99),
+        ("100-199", 100, 199),
+        ("200-399", 200, 399),
+        (">= 400", 400, usize::MAX),
+    ]
+    .into_iter()
+    .filter_map(|(label, lo, hi)| group_stats(rows, label, |r| (lo..=hi).contains(&r.t)))
+    .collect();
+    out.extend(group_stats(rows, "all", |_| true));
+    out
+}
+
+/// Pearson correlation of `x` and `y` over the rows (NaN when either is constant).
+pub fn correlation(
+    rows: &[CriticRow],
+    x: impl Fn(&CriticRow) -> f64,
+    y: impl Fn(&CriticRow) -> f64,
+) -> f64 {
+    let n = rows.len() as f64;
+    let (mx, my) = (
+        rows.iter().map(&x).sum::<f64>() / n,
+        rows.iter().map(&y).sum::<f64>() / n,
+    );
+    let (mut sxy, mut sxx, mut syy) = (0.0, 0.0, 0.0);
+    for r in rows {
+        let (dx, dy) = (x(r) - mx, y(r) - my);
+        sxy += dx * dy;
+        sxx += dx * dx;
+        syy += dy * dy;
+    }
+    sxy / (sxx * syy).sqrt()
+}

@@ -1,0 +1,114 @@
+//! `reg::algo::inspect`: the critic's view of a dataset, checked against the networks and
+//! the data by hand.
+
+use candle_core::{Device, Tensor};
+use reg::algo::inspect::{by_steps_to_fall, by_time_step, correlation, critic_rows, group_stats};
+use reg::algo::{Algo, AlgoError, Learner, TrainConfig};
+use reg::data::Transitions;
+use std::ops::Range;
+
+/// Two episodes of a 4-dim/2-dim task: rows 0..5 end in a fall, rows 5..12 are cut.
+fn data() -> (Transitions, Vec<Range<usize>>) {
+    let n = 12;
+    let f = |i: usize, k: usize| ((i * 7 + k * 3) % 11) as f32 / 5.0 - 1.0;
+    let t = Transitions {
+        obs_dim: 4,
+        act_dim: 2,
+        observations: (0..n * 4).map(|j| f(j / 4, j % 4)).collect(),
+        actions: (0..n * 2).map(|j| f(j / 2 + 3, j % 2) * 0.9).collect(),
+        rewards: (0..n).map(|i| 0.5 + i as f32 * 0.1).collect(),
+        next_observations: (0..n * 4).map(|j| f(j / 4 + 1, j % 4)).collect(),
+        dones: (0..n).map(|i| if i == 4 { 1.0 } else { 0.0 }).collect(),
+    };
+    (t, vec![0..5, 5..12])
+}
+
+fn learner(algo: Algo) -> Learner {
+    let mut c = TrainConfig::defaults(algo, "pointmass", "test");
+    c.hidden = vec![16, 16];
+    c.alpha = 0.5;
+    Learner::new(c, 4, 2, Device::Cpu).unwrap()
+}
+
+#[test]
+fn rows_hold_the_networks_values_the_algorithms_weights_and_the_datas_returns() {
+    let (t, episodes) = data();
+    for algo in [Algo::Reg, Algo::Iql] {
+        let l = learner(algo);
+        let rows = critic_rows(&l, &t, &episodes).unwrap();
+        assert_eq!(rows.len(), 12);
+        let obs = Tensor::from_slice(&t.observations, (12, 4), &Device::Cpu).unwrap();
+        let act = Tensor::from_slice(&t.actions, (12, 2), &Device::Cpu).unwrap();
+        let q: Vec<f32> = l.nets.q_target_min(&obs, &act).unwrap().to_vec1().unwrap();
+        let v: Vec<f32> = l.nets.v(&obs).unwrap().to_vec1().unwrap();
+        let (beta, max_w) = (l.config.beta as f32, l.config.max_weight as f32);
+        for (i, r) in rows.iter().enumerate() {
+            assert_eq!((r.q, r.v, r.reward), (q[i], v[i], t.rewards[i]), "row {i}");
+            let w = match algo {
+                Algo::Iql => (beta * (q[i] - v[i])).exp().min(max_w),
+                _ => (q[i] - v[i]).max(0.0).min(max_w),
+            };
+            assert!(
+                (r.weight - w).abs() <= 1e-5 * w.abs().max(1.0),
+                "{algo:?} row {i}: {} vs {w}",
+                r.weight
+            );
+        }
+        // Episode 0 falls at row 4; episode 1 is cut.
+        let falls: Vec<Option<usize>> = rows.iter().map(|r| r.steps_to_fall).collect();
+        assert_eq!(&falls[..5], &[Some(5), Some(4), Some(3), Some(2), Some(1)]);
+        assert!(falls[5..].iter().all(|f| f.is_none()));
+        let steps: Vec<usize> = rows.iter().map(|r| r.t).collect();
+        assert_eq!(steps, vec![0, 1, 2, 3, 4, 0, 1, 2, 3, 4, 5, 6]);
+        // Return-to-go by hand: row 3 = r3 + γ r4; the last row of each episode = its reward.
+        let g = l.config.gamma as f32;
+        assert!((rows[3].return_to_go - (t.rewards[3] + g * t.rewards[4])).abs() < 1e-6);
+        assert_eq!(rows[4].return_to_go, t.rewards[4]);
+        assert_eq!(rows[11].return_to_go, t.rewards[11]);
+        let by_hand: f32 = (5..12).rev().fold(0.0, |acc, i| t.rewards[i] + g * acc);
+        assert!((rows[5].return_to_go - by_hand).abs() < 1e-5);
+    }
+}
+
+#[test]
+fn groups_partition_the_data_and_the_weight() {
+    let (t, episodes) = data();
+    let rows = critic_rows(&learner(Algo::Iql), &t, &episodes).unwrap();
+    for groups in [by_steps_to_fall(&rows), by_time_step(&rows)] {
+        let parts = &groups[..groups.len() - usize::from(groups.last().unwrap().label == "all")];
+        let data: f64 = parts.iter().map(|g| g.data_share).sum();
+        let weight: f64 = parts.iter().map(|g| g.weight_share).sum();
+        assert!(
+            (data - 1.0).abs() < 1e-12 && (weight - 1.0).abs() < 1e-9,
+            "{data} {weight}"
+        );
+    }
+    let falls = by_steps_to_fall(&rows);
+    let labels: Vec<&str> = falls.iter().map(|g| g.label.as_str()).collect();
+    assert_eq!(labels, ["1-5", "never falls"], "empty groups are left out");
+    assert_eq!((falls[0].rows, falls[1].rows), (5, 7));
+    let first = &falls[0];
+    let mean_q = rows[..5].iter().map(|r| r.q as f64).sum::<f64>() / 5.0;
+    assert!((first.q - mean_q).abs() < 1e-9);
+    assert!((first.data_share - 5.0 / 12.0).abs() < 1e-12);
+    assert!(group_stats(&rows, "none", |_| false).is_none());
+    // IQL's weights are all positive.
+    assert!(falls.iter().all(|g| g.positive == 1.0));
+    assert!((correlation(&rows, |r| r.q as f64, |r| r.q as f64) - 1.0).abs() < 1e-9);
+    assert!((correlation(&rows, |r| r.q as f64, |r| -2.0 * r.q as f64) + 1.0).abs() < 1e-9);
+}
+
+#[test]
+fn bc_and_mismatched_data_are_refused() {
+    let (t, episodes) = data();
+    let e = critic_rows(&learner(Algo::Bc), &t, &episodes).unwrap_err();
+    assert!(
+        matches!(e, AlgoError::Config(_)) && e.to_string().contains("no critic"),
+        "{e}"
+    );
+    let mut c = TrainConfig::defaults(Algo::Reg, "pointmass", "test");
+    c.hidden = vec![8];
+    let wide = Learner::new(c, 5, 2, Device::Cpu).unwrap();
+    let e = critic_rows(&wide, &t, &episodes).unwrap_err().to_string();
+    assert!(e.contains("4/2") && e.contains("5/2"), "{e}");
+}
