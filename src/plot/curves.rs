@@ -369,6 +369,11 @@ pub fn draw_learning_curves(runs: &[Run], out: &Path, (width, height): (u32, u32
             0.05,
         )
         .unwrap_or((0.0, 100.0));
+        // Room below the curves for the legend (lower right), so it never hides them: about
+        // 22 px per series in a plot area of about `height − 94` px.
+        let legend_px = 22.0 * groups.len() as f64 + 16.0;
+        let frac = (legend_px / (height as f64 - 94.0).max(1.0)).min(0.6);
+        let lo = lo - (hi - lo) * frac / (1.0 - frac);
         let mut chart = ChartBuilder::on(&left)
             .caption(
                 format!("Normalized score: {}", tasks.join(", ")),
