@@ -556,7 +556,7 @@ pub fn write_summary(
     let log =
         crate::algo::runlog::read(&run.dir.join("log.jsonl")).map_err(|e| SweepError::Content {
             path: e.path.clone(),
-            message: format!("line {}: {}", e.line, e.message),
+            message: e.detail(),
         })?;
     let final_eval = log.eval.iter().rev().find(|e| e.step == run.steps as u64);
     let eval = |f: fn(&EvalRecord) -> Option<f64>| final_eval.and_then(f);

@@ -92,7 +92,7 @@ impl RunLog {
 
 /// A log that cannot be read, or a line that is not what was expected.
 #[derive(Debug, thiserror::Error)]
-#[error("{}:{line}: {message}", path.display())]
+#[error("{}{}", path.display(), match line { 0 => format!(": {message}"), n => format!(":{n}: {message}") })]
 pub struct LogError {
     /// The log file.
     pub path: PathBuf,
@@ -100,6 +100,16 @@ pub struct LogError {
     pub line: usize,
     /// What was wrong, and what was expected.
     pub message: String,
+}
+
+impl LogError {
+    /// The message with its line (`line 3: not valid JSON: …`), without the path.
+    pub fn detail(&self) -> String {
+        match self.line {
+            0 => self.message.clone(),
+            n => format!("line {n}: {}", self.message),
+        }
+    }
 }
 
 /// Reads and parses the log at `path`.
@@ -261,6 +271,17 @@ mod tests {
         );
         let e = read(Path::new("/nonexistent/log.jsonl")).unwrap_err();
         assert_eq!(e.line, 0);
-        assert!(e.to_string().contains("cannot read"), "{e}");
+        assert!(
+            e.to_string()
+                .starts_with("/nonexistent/log.jsonl: cannot read"),
+            "{e}"
+        );
+        assert!(e.detail().starts_with("cannot read"), "{}", e.detail());
+        let e = parse(Path::new("log.jsonl"), "{}").unwrap_err();
+        assert!(
+            e.detail().starts_with("line 1: missing key `kind`"),
+            "{}",
+            e.detail()
+        );
     }
 }

@@ -230,13 +230,7 @@ fn read_text(path: &Path, what: &str) -> Result<String, RecipeError> {
 
 /// `(step, return_mean, score_mean)` of every eval line of a `log.jsonl`, by step.
 fn read_evals(log_path: &Path) -> Result<Vec<(usize, f64, Option<f64>)>, RecipeError> {
-    let log = crate::algo::runlog::read(log_path).map_err(|e| {
-        let detail = match e.line {
-            0 => e.message,
-            line => format!("line {line}: {}", e.message),
-        };
-        run_err(log_path, detail)
-    })?;
+    let log = crate::algo::runlog::read(log_path).map_err(|e| run_err(log_path, e.detail()))?;
     let mut evals = Vec::new();
     for e in &log.eval {
         let return_mean = e.return_mean.filter(|r| r.is_finite()).ok_or_else(|| {
