@@ -6,7 +6,10 @@
 //! behaviour cloning imitates that group more than plain BC does. docs/RESULTS.md uses it to
 //! look into why REG loses on the generated hopper data.
 //!
-//!     cargo run --release --example advantage_by_time -- CKPT DATASET.hdf5
+//!     cargo run --release --example advantage_by_time -- CKPT DATASET.hdf5 [OTHER_CKPT]
+//!
+//! With `OTHER_CKPT` (e.g. a BC run on the same data) it also prints, per action dimension,
+//! the mean difference of the two policies' deterministic actions over the dataset's states.
 
 use anyhow::{bail, Context};
 use candle_core::Device;
@@ -38,8 +41,10 @@ fn table(groups: &[GroupStats]) {
 
 fn main() -> anyhow::Result<()> {
     let args: Vec<String> = std::env::args().skip(1).collect();
-    let [ckpt, data] = args.as_slice() else {
-        bail!("usage: advantage_by_time CKPT DATASET.hdf5");
+    let (ckpt, data, other) = match args.as_slice() {
+        [c, d] => (c, d, None),
+        [c, d, o] => (c, d, Some(o)),
+        _ => bail!("usage: advantage_by_time CKPT DATASET.hdf5 [OTHER_CKPT]"),
     };
     let ck = load_checkpoint(&PathBuf::from(ckpt), &Device::Cpu)?;
     let d = Dataset::read(&PathBuf::from(data), ReadOptions::default())?;
@@ -80,5 +85,73 @@ fn main() -> anyhow::Result<()> {
         correlation(&rows, |r| r.weight as f64, |r| r.reward as f64),
         correlation(&rows, gap, |r| r.reward as f64),
     );
+    // Does the weight follow the action within states? (rows are in transition order: the
+    // episodes cover the transitions in order.)
+    let a = tr.act_dim;
+    let per_dim: Vec<String> = (0..a)
+        .map(|k| {
+            let c = correlation_with(&rows, |i| tr.actions[i * a + k] as f64);
+            format!("a[{k}] {c:.3}")
+        })
+        .collect();
+    let norm = correlation_with(&rows, |i| {
+        tr.actions[i * a..(i + 1) * a]
+            .iter()
+            .map(|&x| (x as f64).powi(2))
+            .sum::<f64>()
+            .sqrt()
+    });
+    println!(
+        "correlation of the weight with the action: {}, |a| {norm:.3}",
+        per_dim.join(", ")
+    );
+    if let Some(other) = other {
+        let mine = reg::algo::load_policy(&PathBuf::from(ckpt))?;
+        let theirs = reg::algo::load_policy(&PathBuf::from(other))?;
+        // Every 100th state is plenty for a mean.
+        let obs: Vec<f64> = (0..tr.len())
+            .step_by(100)
+            .flat_map(|i| {
+                tr.observations[i * tr.obs_dim..(i + 1) * tr.obs_dim]
+                    .iter()
+                    .map(|&x| x as f64)
+            })
+            .collect();
+        let (am, at) = (mine.act_deterministic(&obs), theirs.act_deterministic(&obs));
+        let m = am.len() as f64;
+        let diff: Vec<String> = (0..a)
+            .map(|k| {
+                let d = am.iter().zip(&at).map(|(x, y)| x[k] - y[k]).sum::<f64>() / m;
+                let data_mean = (0..tr.len())
+                    .step_by(100)
+                    .map(|i| tr.actions[i * a + k] as f64)
+                    .sum::<f64>()
+                    / m;
+                format!("a[{k}] {d:+.3} (data mean {data_mean:+.3})")
+            })
+            .collect();
+        println!(
+            "mean deterministic action of {ckpt} minus {other}, over {} states: {}",
+            am.len(),
+            diff.join(", ")
+        );
+    }
     Ok(())
+}
+
+/// Correlation of the weight with a per-transition quantity `f(i)`.
+fn correlation_with(rows: &[reg::algo::inspect::CriticRow], f: impl Fn(usize) -> f64) -> f64 {
+    let n = rows.len() as f64;
+    let (mw, mf) = (
+        rows.iter().map(|r| r.weight as f64).sum::<f64>() / n,
+        (0..rows.len()).map(&f).sum::<f64>() / n,
+    );
+    let (mut sxy, mut sxx, mut syy) = (0.0, 0.0, 0.0);
+    for (i, r) in rows.iter().enumerate() {
+        let (dx, dy) = (r.weight as f64 - mw, f(i) - mf);
+        sxy += dx * dy;
+        sxx += dx * dx;
+        syy += dy * dy;
+    }
+    sxy / (sxx * syy).sqrt()
 }
