@@ -14,7 +14,9 @@
 use anyhow::{bail, Context};
 use candle_core::Device;
 use reg::algo::checkpoint::load_checkpoint;
-use reg::algo::inspect::{by_steps_to_fall, by_time_step, correlation, critic_rows, GroupStats};
+use reg::algo::inspect::{
+    by_steps_to_fall, by_time_step, correlation, critic_rows, CriticRow, GroupStats,
+};
 use reg::data::preprocess::Preprocessing;
 use reg::data::{Dataset, ReadOptions};
 use std::path::PathBuf;
@@ -71,7 +73,7 @@ fn main() -> anyhow::Result<()> {
     println!("\nby time step within the episode:\n");
     table(&by_time_step(&rows));
     let n = rows.len() as f64;
-    let gap = |r: &reg::algo::inspect::CriticRow| (r.q - r.v) as f64;
+    let gap = |r: &CriticRow| (r.q - r.v) as f64;
     let mean_gap = rows.iter().map(gap).sum::<f64>() / n;
     let std_gap = (rows
         .iter()
@@ -85,17 +87,18 @@ fn main() -> anyhow::Result<()> {
         correlation(&rows, |r| r.weight as f64, |r| r.reward as f64),
         correlation(&rows, gap, |r| r.reward as f64),
     );
-    // Does the weight follow the action within states? (rows are in transition order: the
-    // episodes cover the transitions in order.)
+    // Does the weight follow the action within states?
     let a = tr.act_dim;
+    let action = |r: &CriticRow| &tr.actions[r.index * a..(r.index + 1) * a];
+    let weight = |r: &CriticRow| r.weight as f64;
     let per_dim: Vec<String> = (0..a)
         .map(|k| {
-            let c = correlation_with(&rows, |i| tr.actions[i * a + k] as f64);
+            let c = correlation(&rows, weight, |r| action(r)[k] as f64);
             format!("a[{k}] {c:.3}")
         })
         .collect();
-    let norm = correlation_with(&rows, |i| {
-        tr.actions[i * a..(i + 1) * a]
+    let norm = correlation(&rows, weight, |r| {
+        action(r)
             .iter()
             .map(|&x| (x as f64).powi(2))
             .sum::<f64>()
@@ -137,21 +140,4 @@ fn main() -> anyhow::Result<()> {
         );
     }
     Ok(())
-}
-
-/// Correlation of the weight with a per-transition quantity `f(i)`.
-fn correlation_with(rows: &[reg::algo::inspect::CriticRow], f: impl Fn(usize) -> f64) -> f64 {
-    let n = rows.len() as f64;
-    let (mw, mf) = (
-        rows.iter().map(|r| r.weight as f64).sum::<f64>() / n,
-        (0..rows.len()).map(&f).sum::<f64>() / n,
-    );
-    let (mut sxy, mut sxx, mut syy) = (0.0, 0.0, 0.0);
-    for (i, r) in rows.iter().enumerate() {
-        let (dx, dy) = (r.weight as f64 - mw, f(i) - mf);
-        sxy += dx * dy;
-        sxx += dx * dx;
-        syy += dy * dy;
-    }
-    sxy / (sxx * syy).sqrt()
 }

@@ -43,6 +43,7 @@ fn rows_hold_the_networks_values_the_algorithms_weights_and_the_datas_returns() 
         let v: Vec<f32> = l.nets.v(&obs).unwrap().to_vec1().unwrap();
         let (beta, max_w) = (l.config.beta as f32, l.config.max_weight as f32);
         for (i, r) in rows.iter().enumerate() {
+            assert_eq!(r.index, i);
             assert_eq!((r.q, r.v, r.reward), (q[i], v[i], t.rewards[i]), "row {i}");
             let w = match algo {
                 Algo::Iql => (beta * (q[i] - v[i])).exp().min(max_w),

@@ -13,6 +13,8 @@ use std::ops::Range;
 /// One transition as the critic and the data see it.
 #[derive(Debug, Clone, PartialEq)]
 pub struct CriticRow {
+    /// The transition's index in the data.
+    pub index: usize,
     /// Steps from this transition to the end of an episode that ends in a terminal (1 for
     /// the terminal transition itself); `None` in an episode that does not end in one.
     pub steps_to_fall: Option<usize>,
@@ -91,6 +93,7 @@ pub fn critic_rows(
         }
         for i in ep.clone() {
             out.push(CriticRow {
+                index: i,
                 steps_to_fall: fell.then_some(ep.end - i),
                 t: i - ep.start,
                 reward: data.rewards[i],
