@@ -20,6 +20,41 @@ struct Dense {
     out: usize,
 }
 
+/// Outputs per register tile of [`accumulate_columns`]: 64 f32 are eight AVX registers
+/// (sixteen SSE ones), so a tile's sums stay in registers across all inputs.
+const TILE: usize = 64;
+
+/// `acc[o] = Σ_i weight_t[i][o] h[i]`, summed in input order from `Iterator::sum`'s
+/// identity (overwrites `acc`). Outputs go in tiles of [`TILE`] held in registers while
+/// the inputs stream past, instead of reloading and storing all of `acc` for each input.
+/// Compiled for AVX2 too and picked at run time: eight lanes instead of SSE2's four.
+/// Multiplies and adds stay separate instructions (Rust never fuses them), so every
+/// version gives the same bits.
+#[multiversion::multiversion(targets("x86_64+avx2"))]
+fn accumulate_columns(weight_t: &[f32], h: &[f32], acc: &mut [f32]) {
+    let out = acc.len();
+    let zero: f32 = std::iter::empty::<f32>().sum();
+    let full = out - out % TILE;
+    for start in (0..full).step_by(TILE) {
+        let mut tile = [zero; TILE];
+        for (i, &x) in h.iter().enumerate() {
+            let col = &weight_t[i * out + start..i * out + start + TILE];
+            for (a, &w) in tile.iter_mut().zip(col) {
+                *a += w * x;
+            }
+        }
+        acc[start..start + TILE].copy_from_slice(&tile);
+    }
+    let rest = &mut acc[full..];
+    rest.fill(zero);
+    for (i, &x) in h.iter().enumerate() {
+        let col = &weight_t[i * out + full..(i + 1) * out];
+        for (a, &w) in rest.iter_mut().zip(col) {
+            *a += w * x;
+        }
+    }
+}
+
 impl Dense {
     fn new(weight: Vec<f32>, bias: Vec<f32>, inp: usize, out: usize) -> Dense {
         let mut weight_t = vec![0f32; weight.len()];
@@ -43,13 +78,8 @@ impl Dense {
     /// lets the compiler vectorise across outputs (a dot product's sequential f32 sum
     /// cannot be).
     fn forward(&self, h: &[f32]) -> Vec<f32> {
-        let zero: f32 = std::iter::empty::<f32>().sum();
-        let mut acc = vec![zero; self.out];
-        for (&x, col) in h.iter().zip(self.weight_t.chunks_exact(self.out)) {
-            for (a, &w) in acc.iter_mut().zip(col) {
-                *a += w * x;
-            }
-        }
+        let mut acc = vec![0f32; self.out];
+        accumulate_columns(&self.weight_t, h, &mut acc);
         // `bias + sum` (f32 addition is commutative, so this is the same bits).
         for (a, &b) in acc.iter_mut().zip(&self.bias) {
             *a += b;
@@ -468,7 +498,15 @@ mod tests {
     #[test]
     fn transposed_forward_is_bit_identical_to_row_dot_products() {
         let mut rng = ChaCha8Rng::seed_from_u64(3);
-        for (inp, out) in [(11, 256), (256, 256), (256, 3), (1, 1), (17, 5)] {
+        for (inp, out) in [
+            (11, 256),
+            (256, 256),
+            (256, 3),
+            (1, 1),
+            (17, 5),
+            (9, 64),
+            (13, 150),
+        ] {
             let w: Vec<f32> = (0..inp * out)
                 .map(|_| rng.random_range(-1.0..1.0))
                 .collect();
