@@ -113,20 +113,18 @@ fn main() -> anyhow::Result<()> {
     let zero = vec![0.0; n];
     let only = |d: usize| (0..n).map(|i| i == d).collect::<Vec<bool>>();
     for d in 0..n {
-        let p = Mixed {
-            base: &*base,
-            other: &*other,
-            from_other: only(d),
-            offset: zero.clone(),
-        };
-        report(env, &format!("BASE with OTHER's a[{d}]"), &p)?;
-        let q = Mixed {
-            base: &*other,
-            other: &*base,
-            from_other: only(d),
-            offset: zero.clone(),
-        };
-        report(env, &format!("OTHER with BASE's a[{d}]"), &q)?;
+        for (into, from, label) in [
+            (&*base, &*other, "BASE with OTHER's"),
+            (&*other, &*base, "OTHER with BASE's"),
+        ] {
+            let p = Mixed {
+                base: into,
+                other: from,
+                from_other: only(d),
+                offset: zero.clone(),
+            };
+            report(env, &format!("{label} a[{d}]"), &p)?;
+        }
     }
     if let Some((d, values)) = offset {
         if d >= n {
