@@ -3,7 +3,8 @@
 
 use reg::envs::antmaze::Maze;
 use reg::plot::curves::{
-    self, group_runs, parse_config, parse_log, read_run, score_curve, train_curve, Run,
+    self, group_runs, legend_label, parse_config, parse_log, read_run, score_curve, train_curve,
+    Run,
 };
 use reg::plot::maze::{
     cell_center, locomotion_traces, maze_image_size, maze_trajectories_for, maze_walls,
@@ -285,6 +286,27 @@ fn runs_are_read_grouped_and_averaged_over_seeds() {
             "walker2d-medium-v2: iql"
         ]
     );
+}
+
+#[test]
+fn legend_counts_only_runs_with_scores_as_seeds() {
+    let dir = tempfile::tempdir().unwrap();
+    let mut dirs = sample_runs(dir.path());
+    // A run `reg sweep` has just started: train lines, no evaluation yet.
+    dirs.push(write_run(dir.path(), "reg_s3", "reg", 3, 0.5, &[]));
+    let runs: Vec<Run> = dirs.iter().map(|d| read_run(d).unwrap()).collect();
+    let groups = group_runs(&runs);
+    let members = |k: usize| groups[k].runs.iter().map(|&i| &runs[i]).collect::<Vec<_>>();
+    assert_eq!(groups[0].runs.len(), 4);
+    assert_eq!(
+        legend_label(&groups[0].label, &members(0)),
+        "reg (3 seeds + 1 not yet evaluated)"
+    );
+    assert_eq!(
+        legend_label(&groups[1].label, &members(1)),
+        "reg (λ=0) (2 seeds)"
+    );
+    assert_eq!(legend_label(&groups[2].label, &members(2)), "iql (1 seed)");
 }
 
 #[test]

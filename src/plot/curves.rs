@@ -282,6 +282,29 @@ pub fn score_curve(runs: &[&Run]) -> Curve {
     Curve::from_points(points)
 }
 
+/// How many of `runs` have at least one normalized score (the seeds a score curve averages).
+pub fn scored_runs(runs: &[&Run]) -> usize {
+    runs.iter()
+        .filter(|r| {
+            r.eval
+                .iter()
+                .any(|e| e.score_mean.is_some_and(f64::is_finite))
+        })
+        .count()
+}
+
+/// A group's legend entry: its label and how many seeds its score curve averages, plus the
+/// runs that have no evaluation yet (a run just started by `reg sweep`), so that a partial
+/// run is not counted as a seed.
+pub fn legend_label(label: &str, runs: &[&Run]) -> String {
+    let seeds = scored_runs(runs);
+    let plural = if seeds == 1 { "" } else { "s" };
+    match runs.len() - seeds {
+        0 => format!("{label} ({seeds} seed{plural})"),
+        pending => format!("{label} ({seeds} seed{plural} + {pending} not yet evaluated)"),
+    }
+}
+
 /// A train-line quantity (`field`) of `runs`, averaged over runs per step; missing and
 /// non-finite values are left out.
 pub fn train_curve(runs: &[&Run], field: impl Fn(&TrainRecord) -> Option<f64>) -> Curve {
@@ -399,7 +422,8 @@ pub fn draw_learning_curves(runs: &[Run], out: &Path, (width, height): (u32, u32
                 continue;
             }
             let color = series_color(k);
-            let seeds = g.runs.len();
+            let group_runs = members(g);
+            let seeds = scored_runs(&group_runs);
             if seeds > 1 {
                 let upper = c
                     .steps
@@ -428,12 +452,7 @@ pub fn draw_learning_curves(runs: &[Run], out: &Path, (width, height): (u32, u32
             chart
                 .draw_series(line.iter().map(|&p| Circle::new(p, 3, color.filled())))
                 .map_err(&err)?
-                .label(format!(
-                    "{} ({} seed{})",
-                    g.label,
-                    seeds,
-                    if seeds == 1 { "" } else { "s" }
-                ))
+                .label(legend_label(&g.label, &group_runs))
                 .legend(move |(x, y)| {
                     PathElement::new(vec![(x, y), (x + 18, y)], color.stroke_width(3))
                 });
