@@ -422,8 +422,8 @@ pub fn draw_learning_curves(runs: &[Run], out: &Path, (width, height): (u32, u32
                 continue;
             }
             let color = series_color(k);
-            let group_runs = members(g);
-            let seeds = scored_runs(&group_runs);
+            let group_members = members(g);
+            let seeds = scored_runs(&group_members);
             if seeds > 1 {
                 let upper = c
                     .steps
@@ -452,7 +452,7 @@ pub fn draw_learning_curves(runs: &[Run], out: &Path, (width, height): (u32, u32
             chart
                 .draw_series(line.iter().map(|&p| Circle::new(p, 3, color.filled())))
                 .map_err(&err)?
-                .label(legend_label(&g.label, &group_runs))
+                .label(legend_label(&g.label, &group_members))
                 .legend(move |(x, y)| {
                     PathElement::new(vec![(x, y), (x + 18, y)], color.stroke_width(3))
                 });
