@@ -19,7 +19,7 @@ use crate::envs::{self, Env, EnvError};
 use crate::eval::{evaluate, EvalError, EvalOptions};
 use crate::mujoco::{Data, MujocoError};
 use crate::policy::{Policy, RandomPolicy};
-use candle_core::Device;
+use candle_core::{Device, Tensor};
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use rayon::prelude::*;
@@ -581,6 +581,49 @@ pub fn train_benchmarks(config: &TrainBenchConfig) -> Result<Vec<Measurement>, B
             "steps/s",
         ));
     }
+    out.extend(matmul_benchmarks(config)?);
+    Ok(out)
+}
+
+/// `matmul` (GFLOP/s): candle's f32 matmul alone on the two products that dominate a
+/// training step, the hidden layer's forward (`batch × h · h × h`) and its weight gradient
+/// (`h × batch · batch × h`), `h` the first hidden width: the speed the training rows would
+/// reach if a step were nothing but matmuls. `10 × steps` products per repetition (at least 100),
+/// after `warmup` untimed ones; best of `repeats`.
+fn matmul_benchmarks(config: &TrainBenchConfig) -> Result<Vec<Measurement>, BenchError> {
+    let h = config.hidden.first().copied().unwrap_or(256);
+    let b = config.batch_size;
+    let products = (10 * config.steps).max(100);
+    let mut out = Vec::new();
+    for (label, (m, k, n)) in [("forward", (b, h, h)), ("weight_grad", (h, b, h))] {
+        let lhs = Tensor::rand(-1f32, 1f32, (m, k), &Device::Cpu).map_err(AlgoError::from)?;
+        let rhs = Tensor::rand(-1f32, 1f32, (k, n), &Device::Cpu).map_err(AlgoError::from)?;
+        let product = || lhs.matmul(&rhs).map_err(AlgoError::from);
+        for _ in 0..config.warmup {
+            product()?;
+        }
+        let mut best = 0f64;
+        for _ in 0..config.repeats.max(1) {
+            let start = Instant::now();
+            for _ in 0..products {
+                product()?;
+            }
+            let flops = 2.0 * (m * k * n * products) as f64;
+            best = best.max(flops / start.elapsed().as_secs_f64() / 1e9);
+        }
+        out.push(Measurement::new(
+            "matmul",
+            &[
+                ("product", label.into()),
+                ("shape", format!("{m}x{k}*{k}x{n}")),
+                ("threads", rayon::current_num_threads().to_string()),
+                ("products", products.to_string()),
+                ("repeats", config.repeats.max(1).to_string()),
+            ],
+            best,
+            "GFLOP/s",
+        ));
+    }
     Ok(out)
 }
 
@@ -905,9 +948,24 @@ mod tests {
             ..TrainBenchConfig::default()
         };
         let ms = train_benchmarks(&config).unwrap();
-        let algos: Vec<&str> = ms.iter().map(|m| m.config[0].1.as_str()).collect();
-        assert_eq!(algos, ["reg", "reg_lambda0", "iql", "bc"]);
-        assert!(ms.iter().all(|m| m.name == "train_step" && m.value > 0.0));
+        let rows: Vec<(&str, &str)> = ms
+            .iter()
+            .map(|m| (m.name.as_str(), m.config[0].1.as_str()))
+            .collect();
+        assert_eq!(
+            rows,
+            [
+                ("train_step", "reg"),
+                ("train_step", "reg_lambda0"),
+                ("train_step", "iql"),
+                ("train_step", "bc"),
+                ("matmul", "forward"),
+                ("matmul", "weight_grad"),
+            ]
+        );
+        assert_eq!(ms[4].config[1].1, "8x16*16x16");
+        assert_eq!(ms[5].config[1].1, "16x8*8x16");
+        assert!(ms.iter().all(|m| m.value.is_finite() && m.value > 0.0));
         assert!(train_benchmarks(&TrainBenchConfig { steps: 0, ..config }).is_err());
 
         let eval = EvalBenchConfig {

@@ -115,6 +115,7 @@ fn info_prints_fixture_statistics_text_and_json() {
         "episodes      3",
         "env           hopper",
         "normalized",
+        "per row       81.561 (normalized 3.13)",
     ] {
         assert!(out.contains(line), "{line:?} missing in:\n{out}");
     }
@@ -141,6 +142,11 @@ fn info_prints_fixture_statistics_text_and_json() {
         .as_f64()
         .unwrap();
     assert!((scale - 1000.0 / (hi - lo)).abs() < 1e-9);
+    // Between the episode mean and the best episode: the longest episode is the best here.
+    let per_row = v["return_per_transition_mean"].as_f64().unwrap();
+    let mean = v["return_mean"].as_f64().unwrap();
+    assert!(mean < per_row && per_row < hi, "{mean} {per_row} {hi}");
+    assert!(v["normalized"]["per_transition_mean"].as_f64().unwrap() > 0.0);
 }
 
 #[test]

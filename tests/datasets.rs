@@ -99,6 +99,11 @@ fn hopper_medium_fixture_reads_d4rl_float32_layout() {
     assert!((s.return_mean.unwrap() - returns.iter().sum::<f64>() / 3.0).abs() < 1e-9);
     let norm = s.normalized.as_ref().expect("hopper has reference scores");
     assert!((norm.max - 100.0 * (hi + 20.272305) / (3234.3 + 20.272305)).abs() < 1e-9);
+    // Per transition: each kept row counts its episode's return (120, 99 and 79 kept rows).
+    let per_row = (120.0 * returns[0] + 99.0 * returns[1] + 79.0 * returns[2]) / 298.0;
+    assert!((s.return_per_transition_mean.unwrap() - per_row).abs() < 1e-9);
+    let per_row_norm = 100.0 * (per_row + 20.272305) / (3234.3 + 20.272305);
+    assert!((norm.per_transition_mean - per_row_norm).abs() < 1e-9);
 }
 
 #[test]

@@ -3,8 +3,8 @@
 
 use reg::envs::antmaze::Maze;
 use reg::plot::curves::{
-    self, group_runs, legend_label, parse_config, parse_log, read_run, score_curve, train_curve,
-    Run,
+    self, color_slots, group_runs, legend_label, parse_config, parse_log, read_run, score_curve,
+    train_curve, Run,
 };
 use reg::plot::maze::{
     cell_center, locomotion_traces, maze_image_size, maze_trajectories_for, maze_walls,
@@ -307,6 +307,42 @@ fn legend_counts_only_runs_with_scores_as_seeds() {
         "reg (λ=0) (2 seeds)"
     );
     assert_eq!(legend_label(&groups[2].label, &members(2)), "iql (1 seed)");
+}
+
+#[test]
+fn an_algorithm_keeps_its_colour_whatever_the_run_order() {
+    let dir = tempfile::tempdir().unwrap();
+    let mut runs: Vec<Run> = sample_runs(dir.path())
+        .iter()
+        .map(|d| read_run(d).unwrap())
+        .collect();
+    let slots_by_label = |runs: &[Run]| -> Vec<(String, usize)> {
+        let groups = group_runs(runs);
+        let slots = color_slots(&groups, runs);
+        let mut pairs: Vec<(String, usize)> =
+            groups.into_iter().map(|g| g.label).zip(slots).collect();
+        pairs.sort();
+        pairs
+    };
+    let expected = vec![
+        ("iql".to_string(), 1),
+        ("reg".to_string(), 0),
+        ("reg (λ=0)".to_string(), 5),
+    ];
+    assert_eq!(slots_by_label(&runs), expected);
+    runs.reverse();
+    assert_eq!(
+        group_runs(&runs)[0].label,
+        "iql",
+        "the order of the groups changed"
+    );
+    assert_eq!(slots_by_label(&runs), expected);
+
+    // A second REG setting takes a spare slot instead of sharing REG's colour.
+    runs.reverse();
+    runs[2].info.lambda = Some(1.0);
+    let groups = group_runs(&runs);
+    assert_eq!(color_slots(&groups, &runs), [0, 3, 5, 1]);
 }
 
 #[test]

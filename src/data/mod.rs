@@ -330,11 +330,22 @@ impl Dataset {
             stat(|r| r.iter().sum::<f64>() / r.len() as f64),
             stat(|r| r.iter().cloned().fold(f64::NEG_INFINITY, f64::max)),
         );
+        // Each transition weighted by its episode's length: the return a uniformly sampled
+        // minibatch row comes from, which long episodes dominate.
+        let per_transition = (!kept_rewards.is_empty()).then(|| {
+            let weighted: f64 = returns
+                .iter()
+                .zip(&episodes)
+                .map(|(r, e)| r * e.len() as f64)
+                .sum();
+            weighted / kept_rewards.len() as f64
+        });
         let normalized = env.and_then(|k| {
             Some(NormalizedReturns {
                 min: normalized_score(k, rmin?)?,
                 mean: normalized_score(k, rmean?)?,
                 max: normalized_score(k, rmax?)?,
+                per_transition_mean: normalized_score(k, per_transition?)?,
             })
         });
         Summary {
@@ -354,6 +365,7 @@ impl Dataset {
             return_min: rmin,
             return_mean: rmean,
             return_max: rmax,
+            return_per_transition_mean: per_transition,
             normalized,
             info_keys: self.info_keys.clone(),
             metadata: self.metadata.clone(),
@@ -396,6 +408,8 @@ pub struct NormalizedReturns {
     pub mean: f64,
     /// Of the maximum return.
     pub max: f64,
+    /// Of [`Summary::return_per_transition_mean`].
+    pub per_transition_mean: f64,
 }
 
 /// What `reg dataset info` reports.
@@ -427,6 +441,10 @@ pub struct Summary {
     pub return_mean: Option<f64>,
     /// Largest episode return.
     pub return_max: Option<f64>,
+    /// Mean over transitions of the return of the episode each belongs to (episodes weighted
+    /// by their length): the return behind a uniformly sampled training row. Above
+    /// `return_mean` when long episodes earn more, as in replay data.
+    pub return_per_transition_mean: Option<f64>,
     /// D4RL normalized scores of those, when the env is known.
     pub normalized: Option<NormalizedReturns>,
     /// `infos/*` keys present.

@@ -225,6 +225,35 @@ pub fn group_runs(runs: &[Run]) -> Vec<RunGroup> {
         .collect()
 }
 
+/// Palette slot of each group, so an algorithm keeps its colour from figure to figure
+/// whatever the order of its runs: REG 0, IQL 1, BC 2, REG λ = 0 5. A group whose slot is
+/// taken (a second REG setting, the same algorithm on another task) and any other algorithm
+/// get the first free one of 3, 4, 6, 7, in group order; past that, colours repeat.
+pub fn color_slots(groups: &[RunGroup], runs: &[Run]) -> Vec<usize> {
+    const SPARE: [usize; 4] = [3, 4, 6, 7];
+    let mut taken = [false; 8];
+    groups
+        .iter()
+        .enumerate()
+        .map(|(k, g)| {
+            let info = &runs[g.runs[0]].info;
+            let preferred = match info.algo.to_lowercase().as_str() {
+                "reg" if info.is_reg_without_opg() => Some(5),
+                "reg" => Some(0),
+                "iql" => Some(1),
+                "bc" => Some(2),
+                _ => None,
+            };
+            let slot = preferred
+                .filter(|&s| !taken[s])
+                .or_else(|| SPARE.iter().copied().find(|&s| !taken[s]))
+                .unwrap_or(k % taken.len());
+            taken[slot] = true;
+            slot
+        })
+        .collect()
+}
+
 /// Mean and standard deviation over the runs of a group, at each step where any run has a value.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Curve {
@@ -333,6 +362,10 @@ pub fn draw_learning_curves(runs: &[Run], out: &Path, (width, height): (u32, u32
         return Err(PlotError::Input("no runs to plot".into()));
     }
     let groups = group_runs(runs);
+    let colors: Vec<RGBColor> = color_slots(&groups, runs)
+        .into_iter()
+        .map(series_color)
+        .collect();
     let members = |g: &RunGroup| -> Vec<&Run> { g.runs.iter().map(|&i| &runs[i]).collect() };
     let scores: Vec<Curve> = groups.iter().map(|g| score_curve(&members(g))).collect();
     let cos: Vec<Curve> = groups
@@ -421,7 +454,7 @@ pub fn draw_learning_curves(runs: &[Run], out: &Path, (width, height): (u32, u32
             if c.is_empty() {
                 continue;
             }
-            let color = series_color(k);
+            let color = colors[k];
             let group_members = members(g);
             let seeds = scored_runs(&group_members);
             if seeds > 1 {
@@ -496,7 +529,7 @@ pub fn draw_learning_curves(runs: &[Run], out: &Path, (width, height): (u32, u32
                 continue;
             }
             any = true;
-            let color = series_color(k);
+            let color = colors[k];
             chart
                 .draw_series(LineSeries::new(
                     c.steps.iter().zip(&c.mean).map(|(&s, &m)| (s as f64, m)),
@@ -548,7 +581,7 @@ pub fn draw_learning_curves(runs: &[Run], out: &Path, (width, height): (u32, u32
                     .draw()
                     .map_err(&err)?;
                 for (k, (a, b)) in wbc.iter().zip(&pg).enumerate() {
-                    let color = series_color(k);
+                    let color = colors[k];
                     chart
                         .draw_series(LineSeries::new(series(a), color.stroke_width(2)))
                         .map_err(&err)?;

@@ -13,7 +13,7 @@ use std::path::PathBuf;
 enum Suite {
     /// Env steps/s and bare mj_step/s per environment.
     Env,
-    /// Gradient steps/s of REG (λ = 0.4 and 0), IQL and BC.
+    /// Gradient steps/s of REG (λ = 0.4 and 0), IQL and BC, and the matmul GFLOP/s bounding them.
     Train,
     /// Env steps/s of a deterministic policy evaluation, and the policy forward alone.
     Eval,

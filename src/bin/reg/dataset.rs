@@ -159,6 +159,16 @@ pub(crate) fn print_returns(s: &Summary, label_width: usize, decimals: (usize, u
             "normalized", n.min, n.mean, n.max
         );
     }
+    // The mean return behind a sampled row: episodes weighted by their length.
+    if let Some(r) = s.return_per_transition_mean {
+        let normalized = s.normalized.as_ref().map_or(String::new(), |n| {
+            format!(" (normalized {:.nd$})", n.per_transition_mean)
+        });
+        println!(
+            "{:<label_width$} {r:.rd$}{normalized}: mean over transitions of their episode's return",
+            "per row"
+        );
+    }
 }
 
 fn concat(a: PathBuf, b: PathBuf, out: PathBuf) -> anyhow::Result<()> {
