@@ -546,14 +546,12 @@ pub fn train_benchmarks(config: &TrainBenchConfig) -> Result<Vec<Measurement>, B
         for _ in 0..config.warmup {
             learner.update(&data)?;
         }
-        let mut best = 0f64;
-        for _ in 0..config.repeats.max(1) {
-            let start = Instant::now();
+        let best = best_rate(config.repeats, config.steps as f64, || {
             for _ in 0..config.steps {
                 learner.update(&data)?;
             }
-            best = best.max(config.steps as f64 / start.elapsed().as_secs_f64());
-        }
+            Ok(())
+        })?;
         out.push(Measurement::new(
             "train_step",
             &[
@@ -585,6 +583,21 @@ pub fn train_benchmarks(config: &TrainBenchConfig) -> Result<Vec<Measurement>, B
     Ok(out)
 }
 
+/// The best rate over `repeats` (at least 1) timed calls of `run`, each doing `units` of work.
+fn best_rate(
+    repeats: usize,
+    units: f64,
+    mut run: impl FnMut() -> Result<(), BenchError>,
+) -> Result<f64, BenchError> {
+    let mut best = 0f64;
+    for _ in 0..repeats.max(1) {
+        let start = Instant::now();
+        run()?;
+        best = best.max(units / start.elapsed().as_secs_f64());
+    }
+    Ok(best)
+}
+
 /// `matmul` (GFLOP/s): candle's f32 matmul alone on the two products that dominate a
 /// training step, the hidden layer's forward (`batch × h · h × h`) and its weight gradient
 /// (`h × batch · batch × h`), `h` the first hidden width: the speed the training rows would
@@ -602,15 +615,13 @@ fn matmul_benchmarks(config: &TrainBenchConfig) -> Result<Vec<Measurement>, Benc
         for _ in 0..config.warmup {
             product()?;
         }
-        let mut best = 0f64;
-        for _ in 0..config.repeats.max(1) {
-            let start = Instant::now();
+        let gflop = 2.0 * (m * k * n * products) as f64 / 1e9;
+        let best = best_rate(config.repeats, gflop, || {
             for _ in 0..products {
                 product()?;
             }
-            let flops = 2.0 * (m * k * n * products) as f64;
-            best = best.max(flops / start.elapsed().as_secs_f64() / 1e9);
-        }
+            Ok(())
+        })?;
         out.push(Measurement::new(
             "matmul",
             &[
@@ -716,9 +727,8 @@ pub fn eval_benchmarks(config: &EvalBenchConfig) -> Result<Vec<Measurement>, Ben
     // The same work with every env stepping exactly `steps_per_env` times (an episode that
     // ends is reset with the next seed), so the figure does not depend on how long the policy
     // keeps its balance: `episodes` × `steps_per_env` env steps in parallel.
-    let mut best = 0f64;
-    for _ in 0..config.repeats.max(1) {
-        let start = Instant::now();
+    let steps = config.episodes * config.steps_per_env;
+    let best = best_rate(config.repeats, steps as f64, || {
         (0..config.episodes as u64)
             .into_par_iter()
             .map(|i| {
@@ -730,9 +740,8 @@ pub fn eval_benchmarks(config: &EvalBenchConfig) -> Result<Vec<Measurement>, Ben
                 )
             })
             .collect::<Result<Vec<()>, BenchError>>()?;
-        let steps = config.episodes * config.steps_per_env;
-        best = best.max(steps as f64 / start.elapsed().as_secs_f64());
-    }
+        Ok(())
+    })?;
     // The configuration both rows of the policy rollouts share.
     let rollout_config = [
         ("env", config.env.clone()),
@@ -773,7 +782,6 @@ pub fn eval_benchmarks(config: &EvalBenchConfig) -> Result<Vec<Measurement>, Ben
             .zip(&recordings)
             .map(|(data, (_, recording))| mj_step_rate(data, recording).map(|_| ()))
             .collect::<Result<Vec<()>, BenchError>>()?;
-        let steps = config.episodes * config.steps_per_env;
         best = best.max(steps as f64 / start.elapsed().as_secs_f64());
     }
     out.push(Measurement::new(
@@ -785,16 +793,14 @@ pub fn eval_benchmarks(config: &EvalBenchConfig) -> Result<Vec<Measurement>, Ben
     // The policy alone on observations of the right width (values do not matter for speed).
     let obs: Vec<f64> = (0..obs_dim).map(|i| (i as f64 * 0.37).sin()).collect();
     let calls = 2000;
-    let mut best = 0f64;
-    for _ in 0..config.repeats.max(1) {
-        let start = Instant::now();
+    let best = best_rate(config.repeats, calls as f64, || {
         let mut sink = 0.0;
         for _ in 0..calls {
             sink += policy.act_deterministic(std::hint::black_box(&obs))[0][0];
         }
         std::hint::black_box(sink);
-        best = best.max(calls as f64 / start.elapsed().as_secs_f64());
-    }
+        Ok(())
+    })?;
     out.push(Measurement::new(
         "policy_forward",
         &[

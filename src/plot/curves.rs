@@ -10,7 +10,7 @@
 
 use super::{
     draw_err, ensure_font, ensure_parent, format_step, padded_range, series_color, PlotError,
-    Result, FONT_FAMILY,
+    Result, FONT_FAMILY, PALETTE,
 };
 use crate::algo::runlog;
 use plotters::coord::combinators::IntoLogRange;
@@ -231,7 +231,7 @@ pub fn group_runs(runs: &[Run]) -> Vec<RunGroup> {
 /// get the first free one of 3, 4, 6, 7, in group order; past that, colours repeat.
 pub fn color_slots(groups: &[RunGroup], runs: &[Run]) -> Vec<usize> {
     const SPARE: [usize; 4] = [3, 4, 6, 7];
-    let mut taken = [false; 8];
+    let mut taken = [false; PALETTE.len()];
     groups
         .iter()
         .enumerate()
