@@ -15,7 +15,7 @@ use anyhow::{bail, Context};
 use candle_core::Device;
 use reg::algo::checkpoint::load_checkpoint;
 use reg::algo::inspect::{
-    by_steps_to_fall, by_time_step, correlation, critic_rows, CriticRow, GroupStats,
+    by_steps_to_fall, by_time_step, correlation, critic_rows, lost_to_backup, CriticRow, GroupStats,
 };
 use reg::data::preprocess::Preprocessing;
 use reg::data::{Dataset, ReadOptions};
@@ -86,6 +86,15 @@ fn main() -> anyhow::Result<()> {
         rows.iter().map(|r| r.weight as f64).sum::<f64>() / n,
         correlation(&rows, |r| r.weight as f64, |r| r.reward as f64),
         correlation(&rows, gap, |r| r.reward as f64),
+    );
+    // How much of Q's gap to the data's returns is V's gap, and how much the critic's lag?
+    let lost = lost_to_backup(&rows, ck.learner.config.gamma);
+    let mean_of = |f: &dyn Fn(usize) -> f64| (0..rows.len()).map(f).sum::<f64>() / n;
+    println!(
+        "mean return-to-go {:.2}, less the discounted Q − V ahead {:.2} (lost to the backup), Q {:.2}",
+        mean_of(&|i| rows[i].return_to_go as f64),
+        mean_of(&|i| rows[i].return_to_go as f64 - lost[i]),
+        mean_of(&|i| rows[i].q as f64),
     );
     // Does the weight follow the action within states?
     let a = tr.act_dim;

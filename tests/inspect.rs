@@ -2,7 +2,10 @@
 //! the data by hand.
 
 use candle_core::{Device, Tensor};
-use reg::algo::inspect::{by_steps_to_fall, by_time_step, correlation, critic_rows, group_stats};
+use reg::algo::inspect::{
+    by_steps_to_fall, by_time_step, correlation, critic_rows, group_stats, lost_to_backup,
+    CriticRow,
+};
 use reg::algo::{Algo, AlgoError, Learner, TrainConfig};
 use reg::data::Transitions;
 use std::ops::Range;
@@ -112,4 +115,56 @@ fn bc_and_mismatched_data_are_refused() {
     let wide = Learner::new(c, 5, 2, Device::Cpu).unwrap();
     let e = critic_rows(&wide, &t, &episodes).unwrap_err().to_string();
     assert!(e.contains("4/2") && e.contains("5/2"), "{e}");
+}
+
+#[test]
+fn a_critic_that_fits_its_targets_is_the_return_to_go_less_what_v_loses() {
+    // Two episodes (the first falls after 4 steps, the second is cut after 3) whose q obeys
+    // q_t = r_t + γ V(s_{t+1}) exactly, with V below q by a different gap at every step.
+    let g = 0.9;
+    let (rewards, gaps) = (
+        [1.0, 0.5, 2.0, 1.5, 0.3, 0.7, 1.1],
+        [0.4, -0.2, 0.8, 0.1, 0.6, 0.3, 0.2],
+    );
+    let episodes = [0..4, 4..7];
+    let mut rows = Vec::new();
+    for ep in &episodes {
+        let (mut q, mut ret) = (vec![0.0; ep.len()], vec![0.0; ep.len()]);
+        for i in ep.clone().rev() {
+            let j = i - ep.start;
+            let (v_next, ret_next) = if j + 1 < ep.len() {
+                (q[j + 1] - gaps[i + 1], ret[j + 1])
+            } else {
+                (0.0, 0.0)
+            };
+            q[j] = rewards[i] + g * v_next;
+            ret[j] = rewards[i] + g * ret_next;
+        }
+        for i in ep.clone() {
+            let j = i - ep.start;
+            rows.push(CriticRow {
+                index: i,
+                steps_to_fall: None,
+                t: j,
+                reward: rewards[i] as f32,
+                return_to_go: ret[j] as f32,
+                q: q[j] as f32,
+                v: (q[j] - gaps[i]) as f32,
+                weight: 0.0,
+            });
+        }
+    }
+    let lost = lost_to_backup(&rows, g);
+    for (r, l) in rows.iter().zip(&lost) {
+        let fitted = r.return_to_go as f64 - l;
+        assert!(
+            (fitted - r.q as f64).abs() < 1e-5,
+            "row {}: {fitted} vs {}",
+            r.index,
+            r.q
+        );
+    }
+    // The last row of each episode loses nothing; the one before loses γ · its successor's gap.
+    assert_eq!((lost[3], lost[6]), (0.0, 0.0));
+    assert!((lost[5] - g * gaps[6]).abs() < 1e-6, "{}", lost[5]);
 }

@@ -107,6 +107,22 @@ pub fn critic_rows(
     Ok(out)
 }
 
+/// Per row, the discounted sum of `q − V` over the rest of its episode from the next row on,
+/// `Σ_k γ^(k+1) (q − V)_(t+k+1)`: what the backup `r + γ V(s')` loses wherever V sits below
+/// q. A critic that fits its targets along the data's episodes has
+/// `q_t = return_to_go_t − lost_t`, so the mean of `return_to_go − lost` is where Q heads
+/// given V, and its distance from the mean Q is the critic's own lag. `rows` as
+/// [`critic_rows`] returns them (episodes in order, each starting at `t = 0`).
+pub fn lost_to_backup(rows: &[CriticRow], gamma: f64) -> Vec<f64> {
+    let mut lost = vec![0.0; rows.len()];
+    for i in (0..rows.len().saturating_sub(1)).rev() {
+        if rows[i + 1].t > 0 {
+            lost[i] = gamma * ((rows[i + 1].q - rows[i + 1].v) as f64 + lost[i + 1]);
+        }
+    }
+    lost
+}
+
 /// Means over one group of rows, and its shares of the data and of the total weight.
 #[derive(Debug, Clone, PartialEq)]
 pub struct GroupStats {
