@@ -15,7 +15,8 @@ use anyhow::{bail, Context};
 use candle_core::Device;
 use reg::algo::checkpoint::load_checkpoint;
 use reg::algo::inspect::{
-    by_steps_to_fall, by_time_step, correlation, critic_rows, lost_to_backup, CriticRow, GroupStats,
+    by_steps_to_fall, by_time_step, correlation, critic_rows, early_rows_by_episode_length,
+    lost_to_backup, CriticRow, GroupStats,
 };
 use reg::data::preprocess::Preprocessing;
 use reg::data::{Dataset, ReadOptions};
@@ -40,6 +41,9 @@ fn table(groups: &[GroupStats]) {
         );
     }
 }
+
+/// Time steps counted as an episode's start.
+const EARLY: usize = 10;
 
 fn main() -> anyhow::Result<()> {
     let args: Vec<String> = std::env::args().skip(1).collect();
@@ -72,6 +76,8 @@ fn main() -> anyhow::Result<()> {
     table(&by_steps_to_fall(&rows));
     println!("\nby time step within the episode:\n");
     table(&by_time_step(&rows));
+    println!("\nthe first {EARLY} steps of each episode, by the episode's length:\n");
+    table(&early_rows_by_episode_length(&rows, EARLY));
     let n = rows.len() as f64;
     let gap = |r: &CriticRow| (r.q - r.v) as f64;
     let mean_gap = rows.iter().map(gap).sum::<f64>() / n;
@@ -116,6 +122,24 @@ fn main() -> anyhow::Result<()> {
     println!(
         "correlation of the weight with the action: {}, |a| {norm:.3}",
         per_dim.join(", ")
+    );
+    // What weighted BC imitates at the start of an episode, against plain BC's target.
+    let early: Vec<&CriticRow> = rows.iter().filter(|r| r.t < EARLY).collect();
+    let w_sum: f64 = early.iter().map(|r| weight(r)).sum();
+    let means: Vec<String> = (0..a)
+        .map(|k| {
+            let plain = early.iter().map(|r| action(r)[k] as f64).sum::<f64>() / early.len() as f64;
+            let weighted = early
+                .iter()
+                .map(|r| weight(r) * action(r)[k] as f64)
+                .sum::<f64>()
+                / w_sum;
+            format!("a[{k}] {weighted:+.3} ({plain:+.3})")
+        })
+        .collect();
+    println!(
+        "weighted (plain) mean data action over the first {EARLY} steps: {}",
+        means.join(", ")
     );
     if let Some(other) = other {
         let mine = reg::algo::load_policy(&PathBuf::from(ckpt))?;

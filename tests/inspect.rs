@@ -3,8 +3,8 @@
 
 use candle_core::{Device, Tensor};
 use reg::algo::inspect::{
-    by_steps_to_fall, by_time_step, correlation, critic_rows, group_stats, lost_to_backup,
-    CriticRow,
+    by_steps_to_fall, by_time_step, correlation, critic_rows, early_rows_by_episode_length,
+    group_stats, lost_to_backup, CriticRow,
 };
 use reg::algo::{Algo, AlgoError, Learner, TrainConfig};
 use reg::data::Transitions;
@@ -96,6 +96,15 @@ fn groups_partition_the_data_and_the_weight() {
     assert!((first.q - mean_q).abs() < 1e-9);
     assert!((first.data_share - 5.0 / 12.0).abs() < 1e-12);
     assert!(group_stats(&rows, "none", |_| false).is_none());
+    // The first 3 steps of each episode: 3 rows of the 5-step fall, 3 of the cut episode.
+    let early = early_rows_by_episode_length(&rows, 3);
+    let labels: Vec<&str> = early.iter().map(|g| g.label.as_str()).collect();
+    assert_eq!(labels, ["falls in 1-14", "never falls"]);
+    assert_eq!((early[0].rows, early[1].rows), (3, 3));
+    let w = |r: &CriticRow| r.weight as f64;
+    let share = (0..3).map(|i| w(&rows[i])).sum::<f64>()
+        / [0, 1, 2, 5, 6, 7].iter().map(|&i| w(&rows[i])).sum::<f64>();
+    assert!((early[0].weight_share - share).abs() < 1e-9);
     // IQL's weights are all positive.
     assert!(falls.iter().all(|g| g.positive == 1.0));
     assert!((correlation(&rows, |r| r.q as f64, |r| r.q as f64) - 1.0).abs() < 1e-9);

@@ -223,6 +223,30 @@ pub fn by_time_step(rows: &[CriticRow]) -> Vec<GroupStats> {
     out
 }
 
+/// The rows of the first `first_steps` time steps of every episode, grouped by how long
+/// their episode lasts before it falls (1-14, 15-29, 30-99, ≥ 100 steps), then the episodes
+/// that never fall: where the policy's first actions come from. Shares are of these rows
+/// and their weight.
+pub fn early_rows_by_episode_length(rows: &[CriticRow], first_steps: usize) -> Vec<GroupStats> {
+    let early: Vec<CriticRow> = rows.iter().filter(|r| r.t < first_steps).cloned().collect();
+    let length = |r: &CriticRow| r.steps_to_fall.map(|k| r.t + k);
+    let mut out: Vec<GroupStats> = [
+        ("falls in 1-14", 1, 14),
+        ("falls in 15-29", 15, 29),
+        ("falls in 30-99", 30, 99),
+        ("falls in >= 100", 100, usize::MAX),
+    ]
+    .into_iter()
+    .filter_map(|(label, lo, hi)| {
+        group_stats(&early, label, |r| {
+            length(r).is_some_and(|l| (lo..=hi).contains(&l))
+        })
+    })
+    .collect();
+    out.extend(group_stats(&early, "never falls", |r| length(r).is_none()));
+    out
+}
+
 /// Pearson correlation of `x` and `y` over the rows (NaN when either is constant).
 pub fn correlation(
     rows: &[CriticRow],
