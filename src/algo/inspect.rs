@@ -182,10 +182,27 @@ pub fn group_stats(
     })
 }
 
+/// One group per band `(label, lo, hi)` of `key` (inclusive; rows whose key is `None` fall
+/// in none), empty bands left out.
+fn banded(
+    rows: &[CriticRow],
+    bands: &[(&str, usize, usize)],
+    key: impl Fn(&CriticRow) -> Option<usize>,
+) -> Vec<GroupStats> {
+    bands
+        .iter()
+        .filter_map(|&(label, lo, hi)| {
+            group_stats(rows, label, |r| {
+                key(r).is_some_and(|k| (lo..=hi).contains(&k))
+            })
+        })
+        .collect()
+}
+
 /// Groups by steps left before the fall (1-5, 6-20, 21-50, 51-100, 101-200, 201-400, > 400),
 /// then the episodes that never fall.
 pub fn by_steps_to_fall(rows: &[CriticRow]) -> Vec<GroupStats> {
-    let mut out: Vec<GroupStats> = [
+    let bands = [
         ("1-5", 1, 5),
         ("6-20", 6, 20),
         ("21-50", 21, 50),
@@ -193,14 +210,8 @@ pub fn by_steps_to_fall(rows: &[CriticRow]) -> Vec<GroupStats> {
         ("101-200", 101, 200),
         ("201-400", 201, 400),
         ("> 400", 401, usize::MAX),
-    ]
-    .into_iter()
-    .filter_map(|(label, lo, hi)| {
-        group_stats(rows, label, |r| {
-            r.steps_to_fall.is_some_and(|k| (lo..=hi).contains(&k))
-        })
-    })
-    .collect();
+    ];
+    let mut out = banded(rows, &bands, |r| r.steps_to_fall);
     out.extend(group_stats(rows, "never falls", |r| {
         r.steps_to_fall.is_none()
     }));
@@ -209,16 +220,14 @@ pub fn by_steps_to_fall(rows: &[CriticRow]) -> Vec<GroupStats> {
 
 /// Groups by time step within the episode (0-49, 50-99, 100-199, 200-399, ≥ 400), then all.
 pub fn by_time_step(rows: &[CriticRow]) -> Vec<GroupStats> {
-    let mut out: Vec<GroupStats> = [
+    let bands = [
         ("0-49", 0, 49),
         ("50-99", 50, 99),
         ("100-199", 100, 199),
         ("200-399", 200, 399),
         (">= 400", 400, usize::MAX),
-    ]
-    .into_iter()
-    .filter_map(|(label, lo, hi)| group_stats(rows, label, |r| (lo..=hi).contains(&r.t)))
-    .collect();
+    ];
+    let mut out = banded(rows, &bands, |r| Some(r.t));
     out.extend(group_stats(rows, "all", |_| true));
     out
 }
@@ -230,19 +239,13 @@ pub fn by_time_step(rows: &[CriticRow]) -> Vec<GroupStats> {
 pub fn early_rows_by_episode_length(rows: &[CriticRow], first_steps: usize) -> Vec<GroupStats> {
     let early: Vec<CriticRow> = rows.iter().filter(|r| r.t < first_steps).cloned().collect();
     let length = |r: &CriticRow| r.steps_to_fall.map(|k| r.t + k);
-    let mut out: Vec<GroupStats> = [
+    let bands = [
         ("falls in 1-14", 1, 14),
         ("falls in 15-29", 15, 29),
         ("falls in 30-99", 30, 99),
         ("falls in >= 100", 100, usize::MAX),
-    ]
-    .into_iter()
-    .filter_map(|(label, lo, hi)| {
-        group_stats(&early, label, |r| {
-            length(r).is_some_and(|l| (lo..=hi).contains(&l))
-        })
-    })
-    .collect();
+    ];
+    let mut out = banded(&early, &bands, length);
     out.extend(group_stats(&early, "never falls", |r| length(r).is_none()));
     out
 }
