@@ -48,7 +48,9 @@ use std::sync::atomic::{AtomicUsize, Ordering};
 use std::sync::Mutex;
 use std::time::Instant;
 
-/// The markers around the results table in a markdown file (`--report --markdown FILE`).
+/// The markers around the results table in a markdown file (`--report --markdown FILE`),
+/// for a table of final scores; a table averaged over the last K evaluations has its own,
+/// `<!-- results:last-K:begin -->` ([`ResultsTable::markers`]).
 pub const BEGIN_MARKER: &str = "<!-- results:begin -->";
 /// See [`BEGIN_MARKER`].
 pub const END_MARKER: &str = "<!-- results:end -->";
@@ -195,6 +197,7 @@ struct RawSpec {
     eval_every: Option<usize>,
     eval_episodes: Option<usize>,
     checkpoint_every: Option<usize>,
+    score_evals: Option<usize>,
     algos: Vec<AlgoEntry>,
 }
 
@@ -238,6 +241,9 @@ pub struct Spec {
     pub common: Overrides,
     /// Columns of the table.
     pub algos: Vec<AlgoEntry>,
+    /// A run's score in the table: the mean normalized score of its last `score_evals`
+    /// evaluations (1: the final one; the paper's Table 1 averages the final 10).
+    pub score_evals: usize,
 }
 
 /// Characters allowed in a label (it names a directory).
@@ -270,6 +276,9 @@ impl Spec {
         }
         if raw.seeds.is_empty() {
             return Err(err("seeds: expected at least one seed".into()));
+        }
+        if raw.score_evals == Some(0) {
+            return Err(err("score_evals: expected an integer >= 1".into()));
         }
         if raw.seeds.iter().collect::<HashSet<_>>().len() != raw.seeds.len() {
             return Err(err(format!("seeds: {:?} repeats a seed", raw.seeds)));
@@ -333,6 +342,7 @@ impl Spec {
                 ..Overrides::default()
             },
             algos: raw.algos,
+            score_evals: raw.score_evals.unwrap_or(1),
         })
     }
 
@@ -553,11 +563,7 @@ pub fn write_summary(
             ),
         });
     }
-    let log =
-        crate::algo::runlog::read(&run.dir.join("log.jsonl")).map_err(|e| SweepError::Content {
-            path: e.path.clone(),
-            message: e.detail(),
-        })?;
+    let log = read_log(run)?;
     let final_eval = log.eval.iter().rev().find(|e| e.step == run.steps as u64);
     let eval = |f: fn(&EvalRecord) -> Option<f64>| final_eval.and_then(f);
     let summary = RunSummary {
@@ -584,6 +590,38 @@ pub fn write_summary(
     })?;
     write_atomic(&run.summary_path(), format!("{json}\n").as_bytes())?;
     Ok(summary)
+}
+
+/// The run's `log.jsonl`.
+fn read_log(run: &SweepRun) -> Result<crate::algo::runlog::RunLog, SweepError> {
+    crate::algo::runlog::read(&run.dir.join("log.jsonl")).map_err(|e| SweepError::Content {
+        path: e.path.clone(),
+        message: e.detail(),
+    })
+}
+
+/// The mean normalized score of the last `k` evaluations (up to the run's final step) in a
+/// finished run's log, and their steps.
+fn last_evals_score(run: &SweepRun, k: usize) -> Result<(f64, Vec<u64>), SweepError> {
+    let log = read_log(run)?;
+    let scored: Vec<(u64, f64)> = log
+        .eval
+        .iter()
+        .filter(|e| e.step <= run.steps as u64)
+        .filter_map(|e| e.score_mean.map(|s| (e.step, s)))
+        .collect();
+    if scored.len() < k {
+        return Err(SweepError::Content {
+            path: run.dir.join("log.jsonl"),
+            message: format!(
+                "score_evals = {k} averages a run's last {k} evaluations, this run has {} with a normalized score (evaluate more often with eval_every, or lower score_evals)",
+                scored.len()
+            ),
+        });
+    }
+    let last = &scored[scored.len() - k..];
+    let mean = last.iter().map(|&(_, s)| s).sum::<f64>() / k as f64;
+    Ok((mean, last.iter().map(|&(step, _)| step).collect()))
 }
 
 /// How to run a sweep.
@@ -815,9 +853,10 @@ pub fn summarize_finished(runs: &[SweepRun], program: &Path) -> Result<usize, Sw
 pub struct TableCell {
     /// Algo label (column).
     pub label: String,
-    /// Seeds with a final score, ascending.
+    /// Seeds with a score, ascending.
     pub seeds: Vec<u64>,
-    /// Their final normalized scores, in seed order.
+    /// Their normalized scores (each run's final evaluation, or the mean of its last
+    /// [`ResultsTable::score_evals`]), in seed order.
     pub scores: Vec<f64>,
     /// Mean over seeds (None: no seed finished).
     pub mean: Option<f64>,
@@ -836,14 +875,18 @@ pub struct TableRow {
     pub cells: Vec<TableCell>,
 }
 
-/// The Table-1 layout: rows datasets, columns algo labels, cells the final normalized score
-/// (mean ± std over seeds).
+/// The Table-1 layout: rows datasets, columns algo labels, cells the normalized score (mean ±
+/// std over seeds) of the final evaluation or the mean of the last `score_evals`.
 #[derive(Debug, Clone, PartialEq, Serialize)]
 pub struct ResultsTable {
     /// The spec file.
     pub spec: PathBuf,
     /// Steps of every run.
     pub steps: usize,
+    /// Evaluations averaged into a run's score (1: the final one).
+    pub score_evals: usize,
+    /// Their steps, where every scored run has the same (None: they differ, or none scored).
+    pub score_steps: Option<Vec<u64>>,
     /// Seeds the spec asks for.
     pub seeds: Vec<u64>,
     /// Episodes of each evaluation (None: `reg train`'s default).
@@ -856,8 +899,10 @@ pub struct ResultsTable {
 
 impl ResultsTable {
     /// Collects the table from the summaries of `runs` (a run without a summary, or whose
-    /// summary has no normalized score, counts as not finished).
+    /// summary has no normalized score, counts as not finished); with `spec.score_evals` > 1
+    /// a run's score is the mean of its last evaluations in `log.jsonl`.
     pub fn collect(spec: &Spec, runs: &[SweepRun]) -> Result<ResultsTable, SweepError> {
+        let mut step_lists: Vec<Vec<u64>> = Vec::new();
         let mut rows = Vec::new();
         for d in &spec.datasets {
             let mut cells = Vec::new();
@@ -868,11 +913,19 @@ impl ResultsTable {
                     .filter(|r| r.dataset == d.name && r.label == a.label)
                 {
                     let path = run.summary_path();
-                    if path.is_file() {
-                        if let Some(score) = RunSummary::read(&path)?.score_mean {
-                            scored.push((run.seed, score));
-                        }
+                    if !path.is_file() {
+                        continue;
                     }
+                    let Some(final_score) = RunSummary::read(&path)?.score_mean else {
+                        continue;
+                    };
+                    let (score, steps) = if spec.score_evals == 1 {
+                        (final_score, vec![run.steps as u64])
+                    } else {
+                        last_evals_score(run, spec.score_evals)?
+                    };
+                    scored.push((run.seed, score));
+                    step_lists.push(steps);
                 }
                 scored.sort_by_key(|&(seed, _)| seed);
                 let scores: Vec<f64> = scored.iter().map(|&(_, s)| s).collect();
@@ -891,9 +944,12 @@ impl ResultsTable {
                 cells,
             });
         }
+        step_lists.dedup();
         Ok(ResultsTable {
             spec: spec.path.clone(),
             steps: spec.steps,
+            score_evals: spec.score_evals,
+            score_steps: (step_lists.len() == 1).then(|| step_lists.remove(0)),
             seeds: spec.seeds.clone(),
             eval_episodes: spec.common.eval_episodes,
             labels: spec.algos.iter().map(|a| a.label.clone()).collect(),
@@ -923,8 +979,22 @@ impl ResultsTable {
         let episodes = self
             .eval_episodes
             .map_or("`reg train`'s default number of".into(), |n| n.to_string());
+        let score = match (self.score_evals, &self.score_steps) {
+            (1, _) => "Final D4RL normalized score".to_string(),
+            (k, Some(steps)) => format!(
+                "D4RL normalized score averaged over each run's last {k} evaluations (at steps {})",
+                steps
+                    .iter()
+                    .map(u64::to_string)
+                    .collect::<Vec<_>>()
+                    .join(", ")
+            ),
+            (k, None) => {
+                format!("D4RL normalized score averaged over each run's last {k} evaluations")
+            }
+        };
         let mut s = format!(
-            "Final D4RL normalized score after {} gradient steps ({episodes} evaluation episodes), \
+            "{score} after {} gradient steps ({episodes} episodes per evaluation), \
              mean ± std over seeds (population std); `(n)`: seeds finished, `(n of {})`: fewer \
              than the spec's {} seeds, `–`: none yet. Spec: `{}`.\n\n",
             self.steps,
@@ -949,6 +1019,26 @@ impl ResultsTable {
         s
     }
 
+    /// The markers around this table's block in a markdown file: [`BEGIN_MARKER`] and
+    /// [`END_MARKER`] for final scores, `<!-- results:last-K:begin -->` and
+    /// `<!-- results:last-K:end -->` for the mean of the last K evaluations (so one file can
+    /// hold both tables).
+    pub fn markers(&self) -> [String; 2] {
+        match self.score_evals {
+            1 => [BEGIN_MARKER.to_string(), END_MARKER.to_string()],
+            k => ["begin", "end"].map(|m| format!("<!-- results:last-{k}:{m} -->")),
+        }
+    }
+
+    /// The name of its files under the spec's `out`: `summary` for final scores,
+    /// `summary-last-K` for the mean of the last K evaluations.
+    pub fn file_stem(&self) -> String {
+        match self.score_evals {
+            1 => "summary".to_string(),
+            k => format!("summary-last-{k}"),
+        }
+    }
+
     /// Runs with a score, of all cells.
     pub fn finished_runs(&self) -> usize {
         self.rows
@@ -959,21 +1049,28 @@ impl ResultsTable {
     }
 }
 
-/// `text` with everything between [`BEGIN_MARKER`] and [`END_MARKER`] replaced by `block`
-/// (the markers and the rest kept). `path` is only used in errors.
-pub fn replace_marked_block(path: &Path, text: &str, block: &str) -> Result<String, SweepError> {
+/// `text` with everything between the `markers` (begin, end; e.g. [`BEGIN_MARKER`] and
+/// [`END_MARKER`]) replaced by `block` (the markers and the rest kept). `path` is only used
+/// in errors.
+pub fn replace_marked_block(
+    path: &Path,
+    text: &str,
+    markers: &[String; 2],
+    block: &str,
+) -> Result<String, SweepError> {
     let err = |message: String| SweepError::Content {
         path: path.to_path_buf(),
         message,
     };
+    let [begin_marker, end_marker] = markers;
     let begin = text
-        .find(BEGIN_MARKER)
-        .ok_or_else(|| err(format!("no {BEGIN_MARKER} marker")))?;
-    let inner = begin + BEGIN_MARKER.len();
+        .find(begin_marker.as_str())
+        .ok_or_else(|| err(format!("no {begin_marker} marker")))?;
+    let inner = begin + begin_marker.len();
     let end = text[inner..]
-        .find(END_MARKER)
+        .find(end_marker.as_str())
         .map(|i| inner + i)
-        .ok_or_else(|| err(format!("no {END_MARKER} marker after {BEGIN_MARKER}")))?;
+        .ok_or_else(|| err(format!("no {end_marker} marker after {begin_marker}")))?;
     Ok(format!(
         "{}\n{}\n{}",
         &text[..inner],
@@ -1115,16 +1212,57 @@ pub fn plot_datasets(spec: &Spec, runs: &[SweepRun]) -> Result<Vec<PathBuf>, Swe
     Ok(written)
 }
 
-/// `<out>/summary.md` and `<out>/summary.json` of `table`; returns their paths.
+/// `<out>/<stem>.md` and `<out>/<stem>.json` of `table` (stem: [`ResultsTable::file_stem`]);
+/// returns their paths.
 pub fn write_table(spec: &Spec, table: &ResultsTable) -> Result<[PathBuf; 2], SweepError> {
     std::fs::create_dir_all(&spec.out).map_err(io_err(&spec.out))?;
-    let md = spec.out.join("summary.md");
+    let stem = table.file_stem();
+    let md = spec.out.join(format!("{stem}.md"));
     write_atomic(&md, table.markdown().as_bytes())?;
-    let json_path = spec.out.join("summary.json");
+    let json_path = spec.out.join(format!("{stem}.json"));
     let json = serde_json::to_string_pretty(table).map_err(|e| SweepError::Content {
         path: json_path.clone(),
         message: e.to_string(),
     })?;
     write_atomic(&json_path, format!("{json}\n").as_bytes())?;
     Ok([md, json_path])
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_run_is_scored_by_its_last_evaluations_up_to_its_final_step() {
+        let tmp = tempfile::tempdir().unwrap();
+        let line = |step: u64, score: f64| {
+            format!("{{\"kind\":\"eval\",\"step\":{step},\"score_mean\":{score}}}\n")
+        };
+        let log = [
+            line(100, 1.0),
+            line(200, 2.0),
+            line(300, 4.0),
+            line(400, 8.0),
+        ]
+        .concat();
+        let train = "{\"kind\":\"train\",\"step\":300}\n";
+        std::fs::write(tmp.path().join("log.jsonl"), format!("{train}{log}")).unwrap();
+        let run = SweepRun {
+            index: 0,
+            dataset: "hopper-medium-v2".into(),
+            dataset_path: "hopper-medium-v2.hdf5".into(),
+            label: "bc".into(),
+            algo: Algo::Bc,
+            seed: 0,
+            steps: 300,
+            dir: tmp.path().to_path_buf(),
+            train_args: Vec::new(),
+        };
+        assert_eq!(last_evals_score(&run, 1).unwrap(), (4.0, vec![300]));
+        assert_eq!(last_evals_score(&run, 2).unwrap(), (3.0, vec![200, 300]));
+        let all = last_evals_score(&run, 3).unwrap();
+        assert!((all.0 - 7.0 / 3.0).abs() < 1e-12 && all.1 == [100, 200, 300]);
+        let err = last_evals_score(&run, 4).unwrap_err().to_string();
+        assert!(err.contains("log.jsonl") && err.contains("has 3"), "{err}");
+    }
 }

@@ -237,6 +237,84 @@ fn sweep_runs_the_grid_skips_resumes_and_reports() {
         assert!(png.starts_with(b"\x89PNG"), "{d}: not a PNG");
     }
 
+    // --score-evals 2 scores each run by the mean of its evaluations at steps 100 and 200,
+    // into its own files and its own block of the markdown file; the final-score table
+    // and block stay as they are.
+    let doc = dir.join("RESULTS.md");
+    let both_blocks = "<!-- results:begin -->\nfinal\n<!-- results:end -->\n\
+                       <!-- results:last-2:begin -->\nold\n<!-- results:last-2:end -->\n";
+    std::fs::write(&doc, both_blocks).unwrap();
+    let o = reg(
+        dir,
+        &[
+            "sweep",
+            "spec.toml",
+            "--report",
+            "--score-evals",
+            "2",
+            "--markdown",
+            "RESULTS.md",
+        ],
+    );
+    assert!(o.status.success(), "{}", stderr(&o));
+    assert_eq!(std::fs::read_to_string(out.join("summary.md")).unwrap(), md);
+    let last2 = std::fs::read_to_string(out.join("summary-last-2.md")).unwrap();
+    assert!(
+        last2.contains("last 2 evaluations (at steps 100, 200)"),
+        "{last2}"
+    );
+    assert_eq!(
+        std::fs::read_to_string(&doc).unwrap(),
+        format!(
+            "<!-- results:begin -->\nfinal\n<!-- results:end -->\n\
+             <!-- results:last-2:begin -->\n{}\n<!-- results:last-2:end -->\n",
+            last2.trim_end()
+        )
+    );
+    let table2 = read_json(&out.join("summary-last-2.json"));
+    assert_eq!(table2["score_evals"], 2);
+    assert_eq!(table2["score_steps"], serde_json::json!([100, 200]));
+    for (ri, d) in datasets.iter().enumerate() {
+        for (ci, label) in ["reg", "bc"].iter().enumerate() {
+            let per_run: Vec<f64> = [0, 1]
+                .iter()
+                .map(|seed| {
+                    let log = out
+                        .join(d)
+                        .join(label)
+                        .join(format!("seed{seed}/log.jsonl"));
+                    let evals: Vec<f64> = std::fs::read_to_string(log)
+                        .unwrap()
+                        .lines()
+                        .map(|l| serde_json::from_str::<Value>(l).unwrap())
+                        .filter(|v| v["kind"] == "eval")
+                        .map(|v| v["score_mean"].as_f64().unwrap())
+                        .collect();
+                    assert_eq!(evals.len(), 2, "{d} {label} seed {seed}");
+                    (evals[0] + evals[1]) / 2.0
+                })
+                .collect();
+            let (m, s) = mean_std(&per_run);
+            let cell = &table2["rows"][ri]["cells"][ci];
+            assert!((cell["mean"].as_f64().unwrap() - m).abs() < 1e-12);
+            assert!((cell["std"].as_f64().unwrap() - s).abs() < 1e-12);
+            assert!(
+                row(&last2, d).contains(&format!("{m:.1} ± {s:.1} (2)")),
+                "{last2}"
+            );
+        }
+    }
+    // More evaluations than a run has: an error naming its log, no table.
+    let o = reg(
+        dir,
+        &["sweep", "spec.toml", "--report", "--score-evals", "3"],
+    );
+    assert_eq!(o.status.code(), Some(1), "{}", stderr(&o));
+    for needle in ["log.jsonl", "score_evals = 3", "has 2"] {
+        assert!(stderr(&o).contains(needle), "{}", stderr(&o));
+    }
+    assert!(!out.join("summary-last-3.md").exists());
+
     // Interrupt one run after its first checkpoint: only ckpt_100 is left.
     let run = out.join(datasets[1]).join("bc").join("seed1");
     let before = read_json(&run.join("summary.json"));
@@ -246,7 +324,6 @@ fn sweep_runs_the_grid_skips_resumes_and_reports() {
         }
     }
     // --report shows the cell with one seed of two, and rewrites the marked block only.
-    let doc = dir.join("RESULTS.md");
     let (intro, outro) = (
         "# Results\n\nintro text\n\n",
         "\n\n## Findings\n\nkept as it is\n",
@@ -555,6 +632,12 @@ fn bad_specs_fail_naming_the_file_and_the_key() {
                 "[[algos]]\nlabel = \"reg\"\nalgo = \"reg\"\n",
             ),
             vec!["algos[0]", "hopper-random-v2", "no REG preset"],
+        ),
+        (
+            "no evaluations to score",
+            tiny_spec(&["hopper-medium-v2.hdf5"], &[0], good_algo)
+                .replace("steps = 200", "steps = 200\nscore_evals = 0"),
+            vec!["score_evals", ">= 1"],
         ),
         (
             "duplicate label",

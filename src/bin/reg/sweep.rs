@@ -22,9 +22,15 @@ pub struct Args {
     #[arg(long)]
     report: bool,
     /// Also rewrite the block between `<!-- results:begin -->` and `<!-- results:end -->`
-    /// in this markdown file with the table.
+    /// (`<!-- results:last-K:begin -->` … `end` for a table of the last K evaluations) in
+    /// this markdown file with the table.
     #[arg(long, value_name = "FILE")]
     markdown: Option<PathBuf>,
+    /// Score each run by the mean of its last K evaluations instead of the spec's
+    /// `score_evals` (default 1: the final one); such a table is written to
+    /// <out>/summary-last-K.{md,json}, beside the spec's own.
+    #[arg(long, value_name = "K", value_parser = clap::value_parser!(u64).range(1..))]
+    score_evals: Option<u64>,
     /// Also draw each dataset's learning curves into <out>/<dataset>/curves.png.
     #[arg(long)]
     plot: bool,
@@ -87,7 +93,10 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     if args.workers == 0 {
         bail!("--workers must be at least 1");
     }
-    let spec = Spec::load(&args.spec)?;
+    let mut spec = Spec::load(&args.spec)?;
+    if let Some(k) = args.score_evals {
+        spec.score_evals = k as usize;
+    }
     let runs = spec.runs();
     let selected = args.select(&spec, &runs)?;
     if !args.report {
@@ -167,9 +176,13 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     if let Some(file) = &args.markdown {
         let text =
             std::fs::read_to_string(file).with_context(|| format!("reading {}", file.display()))?;
-        let text = sweep::replace_marked_block(file, &text, &table.markdown())?;
+        let text = sweep::replace_marked_block(file, &text, &table.markers(), &table.markdown())?;
         std::fs::write(file, text).with_context(|| format!("writing {}", file.display()))?;
-        println!("rewrote the results block of {}", file.display());
+        println!(
+            "rewrote the block after {} in {}",
+            table.markers()[0],
+            file.display()
+        );
     }
     if args.plot {
         for png in sweep::plot_datasets(&spec, &runs)? {
