@@ -27,8 +27,8 @@ pub struct Args {
     #[arg(long, value_name = "FILE")]
     markdown: Option<PathBuf>,
     /// Score each run by the mean of its last K evaluations instead of the spec's
-    /// `score_evals` (default 1: the final one); such a table is written to
-    /// <out>/summary-last-K.{md,json}, beside the spec's own.
+    /// `score_evals` (default 1: the final one); a table with K > 1 is written to
+    /// <out>/summary-last-K.{md,json}, beside the final-score one.
     #[arg(long, value_name = "K", value_parser = clap::value_parser!(u64).range(1..))]
     score_evals: Option<u64>,
     /// Also draw each dataset's learning curves into <out>/<dataset>/curves.png.
