@@ -619,9 +619,8 @@ fn last_evals_score(run: &SweepRun, k: usize) -> Result<(f64, Vec<u64>), SweepEr
             ),
         });
     }
-    let last = &scored[scored.len() - k..];
-    let mean = last.iter().map(|&(_, s)| s).sum::<f64>() / k as f64;
-    Ok((mean, last.iter().map(|&(step, _)| step).collect()))
+    let (steps, scores): (Vec<u64>, Vec<f64>) = scored[scored.len() - k..].iter().copied().unzip();
+    Ok((crate::eval::mean_std(&scores).0, steps))
 }
 
 /// How to run a sweep.
@@ -902,7 +901,7 @@ impl ResultsTable {
     /// summary has no normalized score, counts as not finished); with `spec.score_evals` > 1
     /// a run's score is the mean of its last evaluations in `log.jsonl`.
     pub fn collect(spec: &Spec, runs: &[SweepRun]) -> Result<ResultsTable, SweepError> {
-        let mut step_lists: Vec<Vec<u64>> = Vec::new();
+        let mut step_lists: Vec<Vec<u64>> = Vec::new(); // the evaluation steps of each scored run
         let mut rows = Vec::new();
         for d in &spec.datasets {
             let mut cells = Vec::new();
@@ -944,12 +943,15 @@ impl ResultsTable {
                 cells,
             });
         }
-        step_lists.dedup();
+        let common_steps = step_lists
+            .first()
+            .filter(|first| step_lists.iter().all(|s| s == *first))
+            .cloned();
         Ok(ResultsTable {
             spec: spec.path.clone(),
             steps: spec.steps,
             score_evals: spec.score_evals,
-            score_steps: (step_lists.len() == 1).then(|| step_lists.remove(0)),
+            score_steps: common_steps,
             seeds: spec.seeds.clone(),
             eval_episodes: spec.common.eval_episodes,
             labels: spec.algos.iter().map(|a| a.label.clone()).collect(),
