@@ -363,17 +363,23 @@ impl candle_core::CustomOp3 for Linear {
             candle_core::bail!("linear: expected f32 tensors");
         };
         let b = contiguous_f32(s3, l3, "linear")?;
-        for row in y.chunks_exact_mut(out.max(1)) {
-            for (v, &b) in row.iter_mut().zip(b) {
-                *v += b;
-            }
-        }
         if self.relu {
-            let active = y.iter().map(|&v| v >= 0.0).collect();
+            // Bias, ReLU derivative and ReLU in one pass over each row.
+            let mut active = Vec::with_capacity(y.len());
+            for row in y.chunks_exact_mut(out.max(1)) {
+                active.extend(row.iter_mut().zip(b).map(|(v, &b)| {
+                    let pre = *v + b;
+                    *v = pre.max(0f32);
+                    pre >= 0.0
+                }));
+            }
             // A node runs its forward pass once; a second call would find the same values.
             let _ = self.active.set(active);
-            for v in &mut y {
-                *v = v.max(0f32);
+        } else {
+            for row in y.chunks_exact_mut(out.max(1)) {
+                for (v, &b) in row.iter_mut().zip(b) {
+                    *v += b;
+                }
             }
         }
         Ok((CpuStorage::F32(y), Shape::from((rows, out))))
@@ -401,9 +407,31 @@ impl candle_core::CustomOp3 for Linear {
         } else {
             None
         };
-        let grad_w = x.t()?.matmul(&delta)?.t()?.contiguous()?;
+        let grad_w = x.t()?.matmul(&delta)?.apply_op1_no_bwd(&Transpose)?;
         let grad_b = delta.apply_op1_no_bwd(&ColumnSum)?;
         Ok((grad_x, Some(grad_w), Some(grad_b)))
+    }
+}
+
+/// The transpose of a contiguous `(R, C)` tensor as a contiguous `(C, R)` one, the values of
+/// `t().contiguous()`: gathered one output row at a time (the source rows a gather touches
+/// stay in cache for the next output rows) instead of through candle's per-element strided
+/// index, which took 4 % of an IQL step (docs/BENCHMARKS.md).
+struct Transpose;
+
+impl candle_core::CustomOp1 for Transpose {
+    fn name(&self) -> &'static str {
+        "reg-transpose"
+    }
+
+    fn cpu_fwd(&self, storage: &CpuStorage, layout: &Layout) -> Result<(CpuStorage, Shape)> {
+        let x = contiguous_f32(storage, layout, "transpose")?;
+        let (rows, cols) = layout.shape().dims2()?;
+        let mut out = Vec::with_capacity(x.len());
+        for c in 0..cols {
+            out.extend(x[c..].iter().step_by(cols).copied());
+        }
+        Ok((CpuStorage::F32(out), Shape::from((cols, rows))))
     }
 }
 

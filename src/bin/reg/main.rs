@@ -54,6 +54,9 @@ enum Command {
     Sweep(sweep::Args),
 }
 
+/// Multiply-adds below which a matmul runs on one thread.
+const GEMM_THREADING_THRESHOLD: usize = 8_000_000;
+
 fn main() -> ExitCode {
     // Candle's pool for large elementwise ops spin-waits on its worker at every op, which
     // costs more than the op on a busy or SMT-shared 2-core machine (docs/BENCHMARKS.md);
@@ -61,6 +64,16 @@ fn main() -> ExitCode {
     if std::env::var_os("CANDLE_NUM_THREADS").is_none() {
         std::env::set_var("CANDLE_NUM_THREADS", "1");
     }
+    // Without RAYON_NUM_THREADS candle re-reads /proc/cpuinfo at every matmul to count the
+    // cores (a few percent of a training step); pin it to the pool size rayon picks anyway.
+    if std::env::var_os("RAYON_NUM_THREADS").is_none() {
+        let threads = std::thread::available_parallelism().map_or(1, |n| n.get());
+        std::env::set_var("RAYON_NUM_THREADS", threads.to_string());
+    }
+    // gemm splits a product over the threads from 0.6M multiply-adds on; below ~10M the
+    // split costs more than it saves here (a first layer, 512×14·14×256: 122 µs on one thread,
+    // 246 µs on two; docs/BENCHMARKS.md). Same results either way: gemm never splits a sum.
+    gemm::set_threading_threshold(GEMM_THREADING_THRESHOLD);
     let cli = Cli::parse();
     let result = match cli.command {
         Command::Train(a) => train::run(a),
