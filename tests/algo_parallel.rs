@@ -1,7 +1,8 @@
 //! The REG and IQL updates run independent work in parallel (Q1 ∥ Q2, the value step ∥ the
-//! critics' forward pass, the policy step ∥ the critic step, split per-critic backward
-//! passes). This test keeps the straightforward sequential update (Algorithm 1 in order,
-//! one backward pass of the summed critic loss, as the code was before the change), written
+//! critics' forward passes, V(s) ∥ V(s'), the policy step ∥ the critic step, split per-critic
+//! backward passes). This test keeps the straightforward sequential update (Algorithm 1 in
+//! order, one pass over s and s' and one target query over a and ã, one backward pass of the
+//! summed critic loss, as the code was before the changes), written
 //! with the library's public pieces, and requires the library's update on a two-thread pool
 //! to give the same step statistics and the same bits in every parameter and Adam moment.
 

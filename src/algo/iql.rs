@@ -31,7 +31,8 @@ pub fn awr_weights(q: &Tensor, v: &Tensor, beta: f64, max_weight: f64) -> Result
 ///
 /// Independent work runs in parallel on the rayon pool ([`join`], the same results with any
 /// number of threads): the value step alongside the policy's and the online critics' forward
-/// passes, then the policy step alongside the critic step.
+/// passes, V(s) alongside V(s') (the bits of one pass over both, as in [`super::reg::update`]),
+/// then the policy step alongside the critic step.
 pub fn update(
     nets: &Networks,
     opt: &mut Optimizers,
@@ -62,12 +63,10 @@ pub fn update(
         },
     )?;
 
-    let b = batch.obs.dim(0)?;
-    let v_both = nets
-        .v(&Tensor::cat(&[&batch.obs, &batch.next_obs], 0)?)?
-        .detach();
-    let v_new = v_both.narrow(0, 0, b)?;
-    let v_next = v_both.narrow(0, b, b)?;
+    let (v_new, v_next) = join(
+        || Ok(nets.v(&batch.obs)?.detach()),
+        || Ok(nets.v(&batch.next_obs)?.detach()),
+    )?;
 
     let policy_step = || -> Result<_> {
         let w = awr_weights(&q, &v_new, config.beta, config.max_weight)?;

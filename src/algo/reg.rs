@@ -170,9 +170,13 @@ pub(crate) fn scalar(t: &Tensor) -> Result<f64> {
 /// policy's cosine learning rate). `rng` draws the policy samples `ã`.
 ///
 /// Independent work runs in parallel on the rayon pool ([`join`]): Q1 and Q2 (online and
-/// target), the value step and the online critics' forward pass, and finally the policy step
-/// and the critic step. Every quantity is computed by the same ops as in the sequential
-/// order of Algorithm 1, so the results are the same with any number of threads.
+/// target), the policy's forward pass and the target query on the data, the value step and
+/// the critics' other forward passes, V(s) and V(s'), and finally the policy step and the
+/// critic step. Every quantity is computed by the same ops as in the sequential order of
+/// Algorithm 1, so the results are the same with any number of threads. A network's output
+/// row depends on its input row alone (gemm blocks each sum by its length only), so the
+/// separate passes over s and s', or a and ã, give the bits of one pass over both
+/// (`tests/algo_parallel.rs` compares with the concatenated passes).
 pub fn update(
     nets: &Networks,
     opt: &mut Optimizers,
@@ -182,10 +186,13 @@ pub fn update(
     step: usize,
 ) -> Result<StepStats> {
     let b = batch.obs.dim(0)?;
-    // The policy's forward pass and, when λ > 0, its sample ã ~ N(mean, std) (drawn without
-    // gradient; clipped to [-1, 1] for the critic only). Neither the policy nor the target
-    // critics change before step 2 (resp. 4), so both target queries share one pass.
-    let (mean, log_std) = nets.actor.forward(&batch.obs)?;
+    // The policy's forward pass alongside the target critics on the data, q = min(Q1', Q2')(s, a)
+    // (neither network changes before step 2, resp. 4); then, when λ > 0, the policy's sample
+    // ã ~ N(mean, std) (drawn without gradient; clipped to [-1, 1] for the critic only).
+    let ((mean, log_std), q) = join(
+        || nets.actor.forward(&batch.obs),
+        || nets.q_target_min(&batch.obs, &batch.act),
+    )?;
     let sample = if config.lambda == 0.0 {
         None
     } else {
@@ -195,15 +202,6 @@ pub fn update(
                 .add(&noise.broadcast_mul(&log_std.exp()?.detach())?)?,
         )
     };
-    let (q, q_pi) = match &sample {
-        None => (nets.q_target_min(&batch.obs, &batch.act)?, None),
-        Some(a) => {
-            let obs2 = Tensor::cat(&[&batch.obs, &batch.obs], 0)?;
-            let act2 = Tensor::cat(&[&batch.act, &a.clamp(-1.0, 1.0)?], 0)?;
-            let both = nets.q_target_min(&obs2, &act2)?;
-            (both.narrow(0, 0, b)?, Some(both.narrow(0, b, b)?))
-        }
-    };
 
     let Optimizers {
         actor: actor_opt,
@@ -212,24 +210,31 @@ pub fn update(
         fused,
     } = opt;
 
-    // 1. Value: q = min(Q1', Q2')(s, a); alongside, the online critics' forward pass for
-    // step 3 (their parameters change only there).
-    let (l_v, q_online) = join(
+    // 1. Value step on q; alongside, the online critics' forward pass for step 3 (their
+    // parameters change only there) and the target critics on the sample for step 2.
+    let (l_v, (q_online, q_pi)) = join(
         || {
             let v = nets.v(&batch.obs)?;
             let l_v = value_loss(&q, &v, config.alpha)?;
             value_opt.step(&l_v.backward()?)?;
             Ok(l_v)
         },
-        || nets.q(&batch.obs, &batch.act),
+        || {
+            join(
+                || nets.q(&batch.obs, &batch.act),
+                || match &sample {
+                    None => Ok(None),
+                    Some(a) => Ok(Some(nets.q_target_min(&batch.obs, &a.clamp(-1.0, 1.0)?)?)),
+                },
+            )
+        },
     )?;
 
-    // V(s) for the weights and V(s') for the critic target, with the updated V, in one pass.
-    let v_both = nets
-        .v(&Tensor::cat(&[&batch.obs, &batch.next_obs], 0)?)?
-        .detach();
-    let v_new = v_both.narrow(0, 0, b)?;
-    let v_next = v_both.narrow(0, b, b)?;
+    // V(s) for the weights and V(s') for the critic target, with the updated V.
+    let (v_new, v_next) = join(
+        || Ok(nets.v(&batch.obs)?.detach()),
+        || Ok(nets.v(&batch.next_obs)?.detach()),
+    )?;
 
     // 2. Policy: WBC, plus the orthogonal part of the policy gradient when λ > 0; in
     // parallel with 3-4, the critic step toward r + γ(1 − done)V(s') and Polyak (the two
