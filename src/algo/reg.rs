@@ -106,11 +106,15 @@ pub struct OpgStats {
 /// OPG (eq. 12) on flattened gradients: `g_wbc + λ (g_pg − c g_wbc)` with
 /// `c = <g_pg, g_wbc> / max(<g_wbc, g_wbc>, 1e-10)`. Dot products in f64.
 pub fn opg_combine(g_wbc: &[f32], g_pg: &[f32], lambda: f64) -> (Vec<f32>, OpgStats) {
-    let dot =
-        |a: &[f32], b: &[f32]| -> f64 { a.iter().zip(b).map(|(&x, &y)| x as f64 * y as f64).sum() };
-    let ww = dot(g_wbc, g_wbc);
-    let pp = dot(g_pg, g_pg);
-    let pw = dot(g_pg, g_wbc);
+    // The three dot products in one pass over both gradients, each summed in order from -0.0
+    // (where `Iterator::sum` starts).
+    let (mut ww, mut pp, mut pw) = (-0f64, -0f64, -0f64);
+    for (&w, &p) in g_wbc.iter().zip(g_pg) {
+        let (w, p) = (w as f64, p as f64);
+        ww += w * w;
+        pp += p * p;
+        pw += p * w;
+    }
     let c = pw / ww.max(1e-10);
     let g = g_wbc
         .iter()
