@@ -568,6 +568,11 @@ pub fn train_benchmarks(config: &TrainBenchConfig) -> Result<Vec<Measurement>, B
                     "candle_threads",
                     std::env::var("CANDLE_NUM_THREADS").unwrap_or_else(|_| "auto".into()),
                 ),
+                // Multiply-adds from which a matmul is split over the threads (`reg` sets it).
+                (
+                    "gemm_split_from",
+                    gemm::get_threading_threshold().to_string(),
+                ),
                 (
                     "kernels",
                     if config.fused { "fused" } else { "reference" }.into(),

@@ -536,3 +536,43 @@ fn reg_bench_prints_json_measurements() {
     assert!(!out.status.success());
     assert!(String::from_utf8_lossy(&out.stderr).contains("--steps"));
 }
+
+/// `reg`'s thread settings reach training: the pool size the user gives is kept, candle's
+/// elementwise pool is off, and small matmuls stay on one thread (gemm's split threshold).
+#[test]
+fn reg_bench_training_rows_record_the_thread_settings() {
+    let out = std::process::Command::new(env!("CARGO_BIN_EXE_reg"))
+        .args([
+            "bench",
+            "--only",
+            "train",
+            "--train-algo",
+            "bc",
+            "--train-steps",
+            "1",
+            "--repeats",
+            "1",
+            "--json",
+        ])
+        .env("RAYON_NUM_THREADS", "1")
+        .env_remove("CANDLE_NUM_THREADS")
+        .output()
+        .expect("run the reg binary");
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let report: serde_json::Value = serde_json::from_slice(&out.stdout).expect("valid JSON");
+    let row = report["measurements"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .find(|m| m["name"] == "train_step")
+        .expect("a train_step row");
+    assert_eq!(row["config"]["algo"], "bc");
+    assert_eq!(row["config"]["threads"], "1");
+    assert_eq!(row["config"]["candle_threads"], "1");
+    assert_eq!(row["config"]["gemm_split_from"], "8000000");
+    assert!(row["value"].as_f64().unwrap() > 0.0);
+}
