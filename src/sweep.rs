@@ -457,8 +457,13 @@ impl SweepRun {
     }
 
     /// `dir/train.log`: the subprocess's stdout and stderr.
-    pub fn log_path(&self) -> PathBuf {
+    pub fn train_log_path(&self) -> PathBuf {
         self.dir.join("train.log")
+    }
+
+    /// `dir/log.jsonl`: the run's training and evaluation records.
+    pub fn records_path(&self) -> PathBuf {
+        self.dir.join("log.jsonl")
     }
 
     /// `dataset/label/seedS`, for messages.
@@ -594,7 +599,7 @@ pub fn write_summary(
 
 /// The run's `log.jsonl`.
 fn read_log(run: &SweepRun) -> Result<crate::algo::runlog::RunLog, SweepError> {
-    crate::algo::runlog::read(&run.dir.join("log.jsonl")).map_err(|e| SweepError::Content {
+    crate::algo::runlog::read(&run.records_path()).map_err(|e| SweepError::Content {
         path: e.path.clone(),
         message: e.detail(),
     })
@@ -612,7 +617,7 @@ fn last_evals_score(run: &SweepRun, k: usize) -> Result<(f64, Vec<u64>), SweepEr
         .collect();
     if scored.len() < k {
         return Err(SweepError::Content {
-            path: run.dir.join("log.jsonl"),
+            path: run.records_path(),
             message: format!(
                 "score_evals = {k} averages a run's last {k} evaluations, this run has {} with a normalized score (evaluate more often with eval_every, or lower score_evals)",
                 scored.len()
@@ -712,14 +717,14 @@ fn execute(
         name: run.name(),
         exit_code,
         message,
-        log_tail: tail(&run.log_path(), 20),
+        log_tail: tail(&run.train_log_path(), 20),
     };
     let io_fail = |e: std::io::Error| fail(None, format!("{}: {e}", run.dir.display()));
     std::fs::create_dir_all(&run.dir).map_err(io_fail)?;
     let mut log = std::fs::OpenOptions::new()
         .create(true)
         .append(true)
-        .open(run.log_path())
+        .open(run.train_log_path())
         .map_err(io_fail)?;
     // Keeps a second `reg sweep` off a run in progress. The child holds the lock too (its
     // stdout is this file), so it lasts as long as `reg train` runs.
@@ -1200,7 +1205,7 @@ pub fn plot_datasets(spec: &Spec, runs: &[SweepRun]) -> Result<Vec<PathBuf>, Swe
     for d in &spec.datasets {
         let mut curves = Vec::new();
         for run in runs.iter().filter(|r| r.dataset == d.name) {
-            if run.dir.join("config.json").is_file() && run.dir.join("log.jsonl").is_file() {
+            if run.dir.join("config.json").is_file() && run.records_path().is_file() {
                 curves.push(read_run(&run.dir)?);
             }
         }

@@ -441,11 +441,14 @@ fn simulation_warnings_are_step_errors() {
     }
 }
 
+fn reg_command(args: &[&str]) -> std::process::Command {
+    let mut command = std::process::Command::new(env!("CARGO_BIN_EXE_reg"));
+    command.args(args);
+    command
+}
+
 fn reg_cli(args: &[&str]) -> std::process::Output {
-    std::process::Command::new(env!("CARGO_BIN_EXE_reg"))
-        .args(args)
-        .output()
-        .expect("run the reg binary")
+    reg_command(args).output().expect("run the reg binary")
 }
 
 #[test]
@@ -541,23 +544,22 @@ fn reg_bench_prints_json_measurements() {
 /// elementwise pool is off, and small matmuls stay on one thread (gemm's split threshold).
 #[test]
 fn reg_bench_training_rows_record_the_thread_settings() {
-    let out = std::process::Command::new(env!("CARGO_BIN_EXE_reg"))
-        .args([
-            "bench",
-            "--only",
-            "train",
-            "--train-algo",
-            "bc",
-            "--train-steps",
-            "1",
-            "--repeats",
-            "1",
-            "--json",
-        ])
-        .env("RAYON_NUM_THREADS", "1")
-        .env_remove("CANDLE_NUM_THREADS")
-        .output()
-        .expect("run the reg binary");
+    let out = reg_command(&[
+        "bench",
+        "--only",
+        "train",
+        "--train-algo",
+        "bc",
+        "--train-steps",
+        "1",
+        "--repeats",
+        "1",
+        "--json",
+    ])
+    .env("RAYON_NUM_THREADS", "1")
+    .env_remove("CANDLE_NUM_THREADS")
+    .output()
+    .expect("run the reg binary");
     assert!(
         out.status.success(),
         "{}",
