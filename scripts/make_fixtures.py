@@ -6,7 +6,7 @@ are committed, so neither the product nor the tests need Python.
     pip install h5py numpy && python3 scripts/make_fixtures.py
 
 Every value follows a closed formula (evaluated in float64, then stored as the file's dtype),
-so tests/datasets.rs recomputes the expected arrays without reading this script's output.
+so tests/integration/data_files.rs recomputes the expected arrays without reading this script's output.
 """
 import os
 

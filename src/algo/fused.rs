@@ -6,7 +6,7 @@
 //! Every kernel computes exactly the f32 operations, in the same order, that the candle
 //! formulation it replaces performs (candle's `t * s` is `affine(s, 0)`, i.e. `t * s + 0`
 //! in f32; `t + s` is `t * 1 + s`; a sum over rows runs in row order from +0), so results
-//! are bit-identical: `tests/algo_fused.rs` trains with both selections
+//! are bit-identical: `tests/integration/algo_fused.rs` trains with both selections
 //! ([`crate::algo::Learner::set_fused_kernels`]) and compares every parameter and moment bit
 //! for bit. On a non-CPU device, or a tensor that is not a contiguous f32 tensor, the
 //! callers use the candle formulation ([`super::adam::Adam::step_reference`],
@@ -309,7 +309,7 @@ impl candle_core::CustomOp2 for ReluGrad {
 /// `dx = δ W` (skipped when `x` needs no gradient), `dW = (xᵀ δ)ᵀ`, `db` the column sum of δ.
 /// Candle's autograd adds each node's gradient to a zero tensor, which turns `-0.0` entries
 /// into `+0.0`; δ keeps them, and they give the same sums (every sum here starts from `+0.0`).
-/// So values and gradients are bit-identical to the unfused layer (`tests/algo_fused.rs`).
+/// So values and gradients are bit-identical to the unfused layer (`tests/integration/algo_fused.rs`).
 pub fn linear(x: &Tensor, weight: &Tensor, bias: &Tensor, relu: bool) -> Result<Tensor> {
     x.apply_op3(
         weight,

@@ -3,7 +3,7 @@
 //! and Polyak averaging it shares with REG ([`super::common`]).
 //!
 //! [`update_plain`] is the step top to bottom; [`update`], which training runs, is the same
-//! computation with independent work in parallel (`tests/algo_parallel.rs`: same bits).
+//! computation with independent work in parallel (`tests/integration/algo_parallel.rs`: same bits).
 
 use super::batch::Batch;
 use super::common::{critic_step, critic_step_plain, grad_norm, scalar};

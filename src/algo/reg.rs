@@ -9,7 +9,7 @@
 //! 4. Polyak: `Q' ← τ Q + (1 − τ) Q'`.
 //!
 //! [`update_plain`] is the step as written above, top to bottom. [`update`], which training
-//! runs, is the same computation with independent work in parallel; `tests/algo_parallel.rs`
+//! runs, is the same computation with independent work in parallel; `tests/integration/algo_parallel.rs`
 //! requires the two to give the same bits. Steps 3-4 are shared with IQL
 //! ([`super::common`]).
 

@@ -555,7 +555,7 @@ fn alpha_loss(log_alpha: &Var, logp: &Tensor, target_entropy: f64) -> Result<Ten
 
 /// One SAC gradient step on `batch`, the same computation as [`update_plain`] rearranged to
 /// run independent work in parallel on the rayon pool ([`join`]); same bits in every
-/// parameter, moment and statistic (`tests/sac.rs` compares the two):
+/// parameter, moment and statistic (`tests/integration/algo_sac.rs` compares the two):
 ///
 /// - Both noise draws come first, in the plain order (the step's only random draws).
 /// - The actor's sample on s is taken before the critic step, which leaves the actor alone;

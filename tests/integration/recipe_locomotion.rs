@@ -4,7 +4,6 @@
 //! offline-trainer runs and the log is written by the test, so which checkpoint is "closest
 //! to the target" is known; the replay buffer is written by `reg collect`.
 
-mod train_support;
 
 use reg::algo::{train, Algo, TrainConfig, TrainOptions};
 use reg::data::{Dataset, ReadOptions};
@@ -12,7 +11,7 @@ use reg::recipe::{self, Kind, RecipeConfig, Selection};
 use std::path::Path;
 use std::process::Output;
 
-use train_support::hdf5_guard;
+use crate::train_support::hdf5_guard;
 
 /// Runs `reg`. Most tests here are of the `third-of-expert` selection, so a `make-dataset`
 /// call that names no `--select` gets that one; the `d4rl` tests name theirs.
@@ -21,7 +20,7 @@ fn reg(args: &[&str]) -> Output {
     if args.first() == Some(&"make-dataset") && !args.contains(&"--select") {
         args.extend(["--select", "third-of-expert"]);
     }
-    train_support::reg_output(&args)
+    crate::train_support::reg_output(&args)
 }
 
 fn text(o: &Output) -> String {
@@ -75,8 +74,8 @@ fn s(p: &Path) -> &str {
 /// checkpoint every 5 updates: `ckpt_5`, `ckpt_10`, `ckpt_15` hold different policies.
 fn offline_run(dir: &Path, env: &str) {
     let data = match env {
-        "pointmass" => train_support::pointmass_transitions(4, 3),
-        _ => train_support::random_transitions(256, 11, 3, 5, 50),
+        "pointmass" => crate::train_support::pointmass_transitions(4, 3),
+        _ => crate::train_support::random_transitions(256, 11, 3, 5, 50),
     };
     let mut c = TrainConfig::defaults(Algo::Bc, env, "tiny");
     c.hidden = vec![16, 16];

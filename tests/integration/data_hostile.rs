@@ -4,7 +4,6 @@
 //! signal, no hang, and a failure names the file. (A flip inside an array's numbers can leave
 //! a valid file with other numbers in it; such a case may succeed.)
 
-mod train_support;
 
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
@@ -57,7 +56,7 @@ fn variants(bytes: &[u8], seed: u64, count: usize) -> Vec<(String, Vec<u8>)> {
 /// `case` on a hang or a death by signal.
 fn run(bin: &str, args: &[&str], case: &str) -> (i32, String) {
     let mut child = {
-        let _g = train_support::hdf5_guard();
+        let _g = crate::train_support::hdf5_guard();
         Command::new(bin)
             .args(args)
             .env("RAYON_NUM_THREADS", "1")
@@ -159,7 +158,7 @@ fn damaged_datasets_give_errors_that_name_the_file() {
 fn damaged_checkpoints_give_errors_that_name_the_file() {
     use reg::algo::{train, Algo, TrainConfig, TrainOptions};
     let dir = tempfile::tempdir().unwrap();
-    let data = train_support::pointmass_transitions(10, 3);
+    let data = crate::train_support::pointmass_transitions(10, 3);
     let mut c = TrainConfig::defaults(Algo::Reg, "pointmass", "pointmass-mix");
     c.hidden = vec![16, 16];
     c.batch_size = 32;

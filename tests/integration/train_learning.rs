@@ -3,10 +3,9 @@
 //! random (see `train_support`). Behaviour cloning follows the majority; REG must pick the
 //! goal-seeking actions out by their value. Every seed is fixed, so the test cannot flake.
 
-mod train_support;
 
 use reg::algo::{train, Algo, TrainConfig, TrainOptions};
-use train_support::{pointmass_transitions, random_policy_return};
+use crate::train_support::{pointmass_transitions, random_policy_return};
 
 const EPISODES: usize = 20;
 

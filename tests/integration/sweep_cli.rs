@@ -4,7 +4,7 @@
 //! errors for bad specs.
 //!
 //! Datasets are written by a `reg collect` child (never in this process), so no HDF5 file
-//! is open here while `reg` children are spawned (see tests/cli_dataset.rs on HDF5 locks).
+//! is open here while `reg` children are spawned (see tests/integration/data_cli.rs on HDF5 locks).
 
 use serde_json::Value;
 use std::collections::BTreeMap;

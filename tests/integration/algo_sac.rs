@@ -1,7 +1,6 @@
 //! Online SAC (`reg sac`): the hand-computed pieces against direct formulas, learning on
 //! `pointmass`, the run directory (replay file, checkpoints, resume) and the CLI.
 
-mod train_support;
 
 use candle_core::{Device, Tensor};
 use rand::{Rng, SeedableRng};
@@ -205,7 +204,7 @@ fn replay_ring_buffer_keeps_the_newest_rows_in_order() {
 
 #[test]
 fn sac_learns_pointmass_online() {
-    let random = train_support::random_policy_return(10);
+    let random = crate::train_support::random_policy_return(10);
     let dir = tempfile::tempdir().unwrap();
     let config = small_config("pointmass", 2500);
     let summary = online::run(config, &opts(dir.path(), false)).unwrap();
@@ -387,7 +386,7 @@ fn resume_continues_after_an_interruption() {
 }
 
 fn reg(args: &[&str]) -> Output {
-    train_support::reg_output(args)
+    crate::train_support::reg_output(args)
 }
 
 #[test]
@@ -509,7 +508,7 @@ fn state_bits(l: &SacLearner) -> Vec<(String, Vec<u32>)> {
     tensors.extend(l.opt.actor.state_tensors("actor"));
     tensors.extend(l.opt.critic.state_tensors("critic"));
     tensors.extend(l.opt.alpha.state_tensors("alpha"));
-    train_support::tensor_bits(tensors)
+    crate::train_support::tensor_bits(tensors)
 }
 
 /// `reg sac` runs the rearranged update (`sac::update`: independent passes in parallel,

@@ -1,7 +1,6 @@
 //! `reg-eval` end to end: JSON output equal to the library's evaluation, and clear non-zero
 //! exits for missing, corrupt, mismatched checkpoints and unknown envs.
 
-mod train_support;
 
 use reg::algo::{checkpoint, train, Algo, Learner, StatsAccumulator, TrainConfig, TrainOptions};
 use reg::eval::{evaluate_checkpoint, EvalOptions};
@@ -21,7 +20,7 @@ fn stderr(o: &Output) -> String {
 }
 
 fn trained_checkpoint(dir: &Path) -> std::path::PathBuf {
-    let data = train_support::pointmass_transitions(10, 11);
+    let data = crate::train_support::pointmass_transitions(10, 11);
     let mut c = TrainConfig::defaults(Algo::Reg, "pointmass", "pointmass-mix");
     c.alpha = 0.2;
     c.lambda = 0.3;
@@ -82,7 +81,7 @@ fn reg_eval_prints_the_library_evaluation() {
         lib.episodes[0].ret
     );
     // `reg eval` is the same command.
-    let sub = train_support::reg_output(&[
+    let sub = crate::train_support::reg_output(&[
         "eval",
         "--env",
         "pointmass",

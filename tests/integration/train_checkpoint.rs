@@ -1,7 +1,6 @@
 //! Checkpoints and resume: save → load → evaluate gives the logged score; a resumed run is
 //! the uninterrupted run (same weights, Adam state, RNG and log); same seed → same losses.
 
-mod train_support;
 
 use reg::algo::checkpoint::{load_checkpoint, read_info};
 use reg::algo::{train, Algo, TrainConfig, TrainOptions};
@@ -9,7 +8,7 @@ use reg::eval::{evaluate_checkpoint, EvalOptions};
 use safetensors::SafeTensors;
 use serde_json::Value;
 use std::path::Path;
-use train_support::pointmass_transitions;
+use crate::train_support::pointmass_transitions;
 
 fn config(algo: Algo, lambda: f64) -> TrainConfig {
     let mut c = TrainConfig::defaults(algo, "pointmass", "pointmass-mix");
@@ -498,7 +497,7 @@ fn the_python_example_reproduces_the_deterministic_action() {
         dump_replay: None,
     };
     {
-        let _g = train_support::hdf5_guard();
+        let _g = crate::train_support::hdf5_guard();
         reg::algo::online::run(sac_config, &opts).unwrap();
     }
     checkpoints.push(sac.join("final.safetensors"));
@@ -513,7 +512,7 @@ fn the_python_example_reproduces_the_deterministic_action() {
             ];
             args.extend(obs.iter().map(|x| x.to_string()));
             let o = {
-                let _g = train_support::hdf5_guard();
+                let _g = crate::train_support::hdf5_guard();
                 std::process::Command::new("python3")
                     .args(&args)
                     .output()

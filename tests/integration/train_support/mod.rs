@@ -139,7 +139,7 @@ pub fn learner_bits(l: &reg::algo::Learner) -> Vec<(String, Vec<u32>)> {
 }
 
 /// libhdf5 opens files inheritable and locks them; reg marks each descriptor close-on-exec
-/// right after the open (tests/datasets.rs checks it). A `reg` child spawned in that instant
+/// right after the open (tests/integration/data_files.rs checks it). A `reg` child spawned in that instant
 /// would still hold the file's lock, so a test binary's HDF5 opens and its spawns take turns
 /// through this guard (tests run in parallel).
 static HDF5_FDS: std::sync::Mutex<()> = std::sync::Mutex::new(());

@@ -7,12 +7,11 @@ use ndarray::{Array1, Array2};
 use std::path::{Path, PathBuf};
 use std::process::Output;
 
-mod train_support;
 
-use train_support::hdf5_guard;
+use crate::train_support::hdf5_guard;
 
 fn reg(args: &[&str]) -> Output {
-    train_support::reg_output(args)
+    crate::train_support::reg_output(args)
 }
 
 fn fixture(name: &str) -> PathBuf {

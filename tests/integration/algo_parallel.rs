@@ -6,7 +6,6 @@
 //! the fast update on a two-thread pool to give the same step statistics and the same bits in
 //! every parameter and Adam moment as the plain one on the main thread.
 
-mod train_support;
 
 use reg::algo::batch::Batch;
 use reg::algo::{iql, reg as reg_algo, Algo, Learner, TrainConfig};
@@ -29,7 +28,7 @@ fn learner(
 
 /// `steps` fast updates on a two-thread pool against `steps` plain updates.
 fn compare(algo: Algo, lambda: f64, hidden: Vec<usize>, batch: usize, steps: usize) {
-    let data = train_support::random_transitions(600, 11, 3, 3, 25);
+    let data = crate::train_support::random_transitions(600, 11, 3, 3, 25);
     let pool = rayon::ThreadPoolBuilder::new()
         .num_threads(2)
         .build()
@@ -62,8 +61,8 @@ fn compare(algo: Algo, lambda: f64, hidden: Vec<usize>, batch: usize, steps: usi
         "{algo:?} λ={lambda}: step statistics differ"
     );
     let (a, b) = (
-        train_support::learner_bits(&parallel),
-        train_support::learner_bits(&seq),
+        crate::train_support::learner_bits(&parallel),
+        crate::train_support::learner_bits(&seq),
     );
     assert_eq!(a.len(), b.len());
     for ((name, x), (_, y)) in a.iter().zip(&b) {

@@ -1,7 +1,6 @@
 //! Same seed and data give identical losses and weights, with one thread and with two
 //! (candle's CPU matmuls run on the rayon pool they are called from).
 
-mod train_support;
 
 use reg::algo::{Algo, Learner, TrainConfig};
 use reg::data::Transitions;
@@ -34,7 +33,7 @@ fn run(threads: usize, steps: usize, data: &Transitions) -> (Vec<String>, Vec<f3
 
 #[test]
 fn training_is_bit_identical_across_runs_and_thread_counts() {
-    let data = train_support::random_transitions(5000, 11, 3, 0, 50);
+    let data = crate::train_support::random_transitions(5000, 11, 3, 0, 50);
     let one = run(1, 6, &data);
     let two = run(2, 6, &data);
     let again = run(2, 6, &data);

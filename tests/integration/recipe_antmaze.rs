@@ -2,7 +2,6 @@
 //! controller, the goal-reaching `antgoal` task, and `reg make-dataset` on AntMaze names end
 //! to end (layout, episodes, reward rule, replay through the env, refused runs).
 
-mod train_support;
 
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
@@ -13,7 +12,7 @@ use reg::envs::maze_nav::{self, Cell, Waypoints};
 use reg::envs::Env;
 use std::collections::VecDeque;
 use std::path::Path;
-use train_support::reg_output;
+use crate::train_support::reg_output;
 
 /// Shortest-path lengths from `from` by a plain BFS written here, independent of the planner.
 fn distances(maze: Maze, from: Cell) -> Vec<Vec<Option<usize>>> {
@@ -286,7 +285,7 @@ fn make_dataset_writes_an_antmaze_file_that_replays_through_the_env() {
     assert!(stdout.contains("2300 rows, 3 episodes"), "{stdout}");
 
     let d = {
-        let _g = train_support::hdf5_guard();
+        let _g = crate::train_support::hdf5_guard();
         Dataset::read(&out, ReadOptions { infos: true }).unwrap()
     };
     assert_eq!((d.len(), d.obs_dim, d.act_dim), (2300, 29, 8));

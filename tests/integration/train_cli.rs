@@ -6,10 +6,9 @@ use reg::policy::RandomPolicy;
 use std::path::Path;
 use std::process::{Command, Output};
 
-mod train_support;
 
 fn reg(args: &[&str]) -> Output {
-    train_support::reg_output(args)
+    crate::train_support::reg_output(args)
 }
 
 fn text(o: &Output) -> String {
@@ -31,7 +30,7 @@ fn hopper_random(dir: &Path) -> std::path::PathBuf {
         algorithm: "random".into(),
         deterministic: false,
     };
-    let _g = train_support::hdf5_guard();
+    let _g = crate::train_support::hdf5_guard();
     collect(
         env.as_mut(),
         &RandomPolicy::new(11, 3),

@@ -3,7 +3,6 @@
 //! algorithm, with both selections, must end with the same bits in every parameter and
 //! optimizer moment and report the same losses.
 
-mod train_support;
 
 use reg::algo::{Algo, Learner, TrainConfig};
 use reg::data::Transitions;
@@ -46,7 +45,7 @@ fn run(
 
 #[test]
 fn fused_kernels_match_the_candle_formulation_bit_for_bit() {
-    let data = train_support::random_transitions(500, 11, 3, 7, 30);
+    let data = crate::train_support::random_transitions(500, 11, 3, 7, 30);
     // The benchmark's shapes too: gemm's blocking depends on the matrix sizes.
     let full = Size {
         hidden: vec![256, 256],
@@ -67,8 +66,8 @@ fn fused_kernels_match_the_candle_formulation_bit_for_bit() {
             "{algo:?} λ={lambda}: step statistics differ"
         );
         let (a, b) = (
-            train_support::learner_bits(&fused),
-            train_support::learner_bits(&reference),
+            crate::train_support::learner_bits(&fused),
+            crate::train_support::learner_bits(&reference),
         );
         assert_eq!(a.len(), b.len());
         for ((name, x), (_, y)) in a.iter().zip(&b) {
@@ -86,7 +85,7 @@ fn fused_kernels_match_the_candle_formulation_bit_for_bit() {
         )
         .unwrap();
         assert_ne!(
-            train_support::learner_bits(&init)[0].1,
+            crate::train_support::learner_bits(&init)[0].1,
             a[0].1,
             "{algo:?}: actor weights did not change"
         );
