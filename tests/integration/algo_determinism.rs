@@ -1,7 +1,6 @@
 //! Same seed and data give identical losses and weights, with one thread and with two
 //! (candle's CPU matmuls run on the rayon pool they are called from).
 
-
 use reg::algo::{Algo, Learner, TrainConfig};
 use reg::data::Transitions;
 

@@ -3,7 +3,6 @@
 //! algorithm, with both selections, must end with the same bits in every parameter and
 //! optimizer moment and report the same losses.
 
-
 use reg::algo::{Algo, Learner, TrainConfig};
 use reg::data::Transitions;
 

@@ -6,7 +6,6 @@
 //! the fast update on a two-thread pool to give the same step statistics and the same bits in
 //! every parameter and Adam moment as the plain one on the main thread.
 
-
 use reg::algo::batch::Batch;
 use reg::algo::{iql, reg as reg_algo, Algo, Learner, TrainConfig};
 use reg::data::Transitions;

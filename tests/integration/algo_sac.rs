@@ -1,7 +1,6 @@
 //! Online SAC (`reg sac`): the hand-computed pieces against direct formulas, learning on
 //! `pointmass`, the run directory (replay file, checkpoints, resume) and the CLI.
 
-
 use candle_core::{Device, Tensor};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;

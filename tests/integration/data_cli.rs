@@ -7,7 +7,6 @@ use ndarray::{Array1, Array2};
 use std::path::{Path, PathBuf};
 use std::process::Output;
 
-
 use crate::train_support::hdf5_guard;
 
 fn reg(args: &[&str]) -> Output {

@@ -4,7 +4,6 @@
 //! signal, no hang, and a failure names the file. (A flip inside an array's numbers can leave
 //! a valid file with other numbers in it; such a case may succeed.)
 
-
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use std::path::{Path, PathBuf};

@@ -1,7 +1,6 @@
 //! AntMaze conformance: compiled models and 40-step trajectories against the MuJoCo 2.2.2
 //! references, goal sampling and schedules, the sparse reward, time limits, and names.
 
-
 use crate::common::{assert_close, assert_model_matches, load_json, numbers, vec_of};
 use reg::envs::antmaze::{self, GoalSchedule, Maze};
 use reg::envs::registry::{self, EnvKind};

@@ -2,7 +2,6 @@
 //! computed with MuJoCo 2.2.2 under gym/D4RL semantics are reproduced step for step, and
 //! full headless episodes obey the time limit, termination rules, seeding and error rules.
 
-
 use crate::common::{assert_close, load_json, numbers, vec_of};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;

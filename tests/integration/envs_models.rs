@@ -1,7 +1,6 @@
 //! The project's MJCF assets compile (MuJoCo 2.2.2) to exactly the models D4RL's `-v2`
 //! datasets were collected with, and MuJoCo's load errors come back as values.
 
-
 use crate::common::{assert_model_matches, load_json, model_mismatches};
 use reg::envs::locomotion::Robot;
 use reg::mujoco::{Model, MujocoError};

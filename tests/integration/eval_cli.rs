@@ -1,7 +1,6 @@
 //! `reg-eval` end to end: JSON output equal to the library's evaluation, and clear non-zero
 //! exits for missing, corrupt, mismatched checkpoints and unknown envs.
 
-
 use reg::algo::{checkpoint, train, Algo, Learner, StatsAccumulator, TrainConfig, TrainOptions};
 use reg::eval::{evaluate_checkpoint, EvalOptions};
 use std::path::Path;

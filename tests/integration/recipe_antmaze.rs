@@ -2,7 +2,7 @@
 //! controller, the goal-reaching `antgoal` task, and `reg make-dataset` on AntMaze names end
 //! to end (layout, episodes, reward rule, replay through the env, refused runs).
 
-
+use crate::train_support::reg_output;
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use reg::data::{Dataset, ReadOptions};
@@ -12,7 +12,6 @@ use reg::envs::maze_nav::{self, Cell, Waypoints};
 use reg::envs::Env;
 use std::collections::VecDeque;
 use std::path::Path;
-use crate::train_support::reg_output;
 
 /// Shortest-path lengths from `from` by a plain BFS written here, independent of the planner.
 fn distances(maze: Maze, from: Cell) -> Vec<Vec<Option<usize>>> {

@@ -4,7 +4,6 @@
 //! offline-trainer runs and the log is written by the test, so which checkpoint is "closest
 //! to the target" is known; the replay buffer is written by `reg collect`.
 
-
 use reg::algo::{train, Algo, TrainConfig, TrainOptions};
 use reg::data::{Dataset, ReadOptions};
 use reg::recipe::{self, Kind, RecipeConfig, Selection};

@@ -1,14 +1,13 @@
 //! Checkpoints and resume: save → load → evaluate gives the logged score; a resumed run is
 //! the uninterrupted run (same weights, Adam state, RNG and log); same seed → same losses.
 
-
+use crate::train_support::pointmass_transitions;
 use reg::algo::checkpoint::{load_checkpoint, read_info};
 use reg::algo::{train, Algo, TrainConfig, TrainOptions};
 use reg::eval::{evaluate_checkpoint, EvalOptions};
 use safetensors::SafeTensors;
 use serde_json::Value;
 use std::path::Path;
-use crate::train_support::pointmass_transitions;
 
 fn config(algo: Algo, lambda: f64) -> TrainConfig {
     let mut c = TrainConfig::defaults(algo, "pointmass", "pointmass-mix");

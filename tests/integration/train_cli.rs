@@ -6,7 +6,6 @@ use reg::policy::RandomPolicy;
 use std::path::Path;
 use std::process::{Command, Output};
 
-
 fn reg(args: &[&str]) -> Output {
     crate::train_support::reg_output(args)
 }

@@ -3,9 +3,8 @@
 //! random (see `train_support`). Behaviour cloning follows the majority; REG must pick the
 //! goal-seeking actions out by their value. Every seed is fixed, so the test cannot flake.
 
-
-use reg::algo::{train, Algo, TrainConfig, TrainOptions};
 use crate::train_support::{pointmass_transitions, random_policy_return};
+use reg::algo::{train, Algo, TrainConfig, TrainOptions};
 
 const EPISODES: usize = 20;
 
