@@ -10,7 +10,7 @@
 
 use anyhow::{bail, Context};
 use rand_chacha::ChaCha8Rng;
-use reg::algo::policy::load_policy;
+use reg::algo::load_policy;
 use reg::eval::{evaluate, mean_std, EvalOptions};
 use reg::policy::{ActionSample, Policy};
 use std::path::PathBuf;

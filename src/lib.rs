@@ -7,8 +7,9 @@
 //! - [`policy`]: the policy interface collection and evaluation share.
 //! - [`algo`]: REG, IQL and BC training, checkpoints, the trained policy.
 //! - [`eval`]: policy evaluation in the native envs (normalized scores).
+//! - [`run`]: a run directory: its files, lock, JSONL log and progress readout.
 //! - [`recipe`]: datasets made as D4RL made its own, from `reg sac` runs (`reg make-dataset`).
-//! - [`bench`]: named speed measurements behind `reg bench`.
+//! - [`mod@bench`]: named speed measurements behind `reg bench`.
 //! - [`plot`]: figures (the paper's Appendix B, learning curves, maze trajectories) as PNG.
 //! - [`cli`]: flag parsers and the progress-bar style the binaries share.
 //! - [`sweep`]: grids of training runs from a TOML spec (`reg sweep`) and their results table.
@@ -23,4 +24,5 @@ pub mod mujoco;
 pub mod plot;
 pub mod policy;
 pub mod recipe;
+pub mod run;
 pub mod sweep;

@@ -6,8 +6,11 @@
 //! `adam.actor.m.actor.l0.weight`), f32, so any safetensors reader opens the file.
 
 use super::adam::Adam;
-use super::policy::GaussianPolicy;
+use super::policy::{GaussianPolicy, TanhGaussianPolicy};
+use super::sac::SacConfig;
 use super::{AlgoError, Learner, StatsAccumulator, TrainConfig};
+use crate::policy::Policy;
+use crate::run::write_atomic;
 use candle_core::{Device, Tensor, Var};
 use rand_chacha::ChaCha8Rng;
 use safetensors::tensor::{Dtype, SafeTensors, TensorView};
@@ -113,7 +116,7 @@ pub fn state_tensors(
 
 /// Writes `tensors` (f32) with `meta` (the `format` key is added) to `path` atomically: the
 /// writer behind [`save`] and the checkpoints of algorithms with their own layout (SAC,
-/// `super::online`).
+/// `super::sac::learner`).
 pub fn write_tensors(
     path: &Path,
     tensors: &[(String, Tensor)],
@@ -145,7 +148,10 @@ pub fn write_tensors(
     meta.insert("format".to_string(), FORMAT.to_string());
     let bytes = safetensors::tensor::serialize(views, Some(meta))
         .map_err(|e| ckpt_err(path, e.to_string()))?;
-    write_atomic(path, &sorted_header(&bytes).map_err(|m| ckpt_err(path, m))?)
+    Ok(write_atomic(
+        path,
+        &sorted_header(&bytes).map_err(|m| ckpt_err(path, m))?,
+    )?)
 }
 
 /// The safetensors file `bytes` with its JSON header rewritten with sorted keys (the
@@ -272,32 +278,6 @@ impl CheckpointFile {
             .filter_map(|n| read_f32(&st, n).map(|t| (n.to_string(), t)))
             .collect())
     }
-}
-
-/// Writes `bytes` to `path` through a temporary sibling file and a rename.
-pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<(), AlgoError> {
-    use std::io::Write;
-    let io = |p: &Path| {
-        let p = p.to_path_buf();
-        move |source| AlgoError::Io { path: p, source }
-    };
-    let name = path
-        .file_name()
-        .map(|n| n.to_string_lossy().into_owned())
-        .unwrap_or_default();
-    let tmp = path.with_file_name(format!(".{name}.tmp"));
-    let written = (|| {
-        let mut f = std::fs::File::create(&tmp).map_err(io(&tmp))?;
-        f.write_all(bytes).map_err(io(&tmp))?;
-        f.sync_all().map_err(io(&tmp))?;
-        drop(f);
-        std::fs::rename(&tmp, path).map_err(io(path))
-    })();
-    if written.is_err() {
-        // A full disk must not stay full of our half-written file.
-        let _ = std::fs::remove_file(&tmp);
-    }
-    written
 }
 
 /// Compact JSON of a metadata value (these types always serialize).
@@ -456,9 +436,12 @@ pub fn read_info(path: &Path) -> Result<CheckpointInfo, AlgoError> {
     Raw::read(path)?.info()
 }
 
-/// The policy stored in a checkpoint, with the checkpoint's metadata.
+/// The policy stored in an offline (REG, IQL, BC) checkpoint, with the checkpoint's metadata.
 pub fn load_gaussian_policy(path: &Path) -> Result<(CheckpointInfo, GaussianPolicy), AlgoError> {
-    let raw = Raw::read(path)?;
+    gaussian_policy(&Raw::read(path)?)
+}
+
+fn gaussian_policy(raw: &Raw) -> Result<(CheckpointInfo, GaussianPolicy), AlgoError> {
     let info = raw.info()?;
     let st = raw.tensors()?;
     let policy = GaussianPolicy::from_named(
@@ -467,8 +450,67 @@ pub fn load_gaussian_policy(path: &Path) -> Result<(CheckpointInfo, GaussianPoli
         info.obs_dim,
         info.act_dim,
     )
-    .map_err(|m| ckpt_err(path, m))?;
+    .map_err(|m| ckpt_err(&raw.path, m))?;
     Ok((info, policy))
+}
+
+/// Loads the policy of a checkpoint written by `reg train` or `reg sac`
+/// (`ckpt_*.safetensors`, `final.safetensors`). Errors name the file: missing, not a
+/// safetensors file, not a reg checkpoint, or tensors that do not fit the stored dims.
+pub fn load_policy(path: &Path) -> Result<Box<dyn Policy>, AlgoError> {
+    Ok(load_policy_with_header(path)?.1)
+}
+
+/// [`load_policy`] with the checkpoint's common metadata, from one read of the file.
+/// Dispatches on the `algo` key: `sac` gives a [`TanhGaussianPolicy`], anything else the
+/// offline [`GaussianPolicy`].
+pub fn load_policy_with_header(
+    path: &Path,
+) -> Result<(CheckpointHeader, Box<dyn Policy>), AlgoError> {
+    let file = CheckpointFile::open(path)?;
+    let header = file.header()?;
+    if header.algo == super::sac::ALGO {
+        let policy = sac_policy(&file)?;
+        return Ok((header, Box::new(policy)));
+    }
+    Ok((header, Box::new(gaussian_policy(&file.raw)?.1)))
+}
+
+/// The actor of a SAC checkpoint (tensors `actor.l<i>.{weight,bias}`, shapes from the
+/// stored `hyperparameters`).
+pub fn sac_policy(file: &CheckpointFile) -> Result<TanhGaussianPolicy, AlgoError> {
+    let err = |message: String| AlgoError::Checkpoint {
+        path: file.path().to_path_buf(),
+        message,
+    };
+    let header = file.header()?;
+    let config: SacConfig = file.parse("hyperparameters")?;
+    let mut layers = Vec::new();
+    let mut expect_in = header.obs_dim;
+    for i in 0..=config.hidden.len() {
+        let expect_out = config.hidden.get(i).copied().unwrap_or(2 * header.act_dim);
+        let (ws, w) = file.tensor(&format!("actor.l{i}.weight"))?;
+        let (bs, b) = file.tensor(&format!("actor.l{i}.bias"))?;
+        if ws != [expect_out, expect_in] || bs != [expect_out] {
+            return Err(err(format!(
+                "actor.l{i}.weight has shape {ws:?} and actor.l{i}.bias {bs:?}, expected [{expect_out}, {expect_in}] and [{expect_out}]"
+            )));
+        }
+        layers.push((w, b));
+        expect_in = expect_out;
+    }
+    let description = format!(
+        "sac tanh-gaussian policy, hidden {:?} Relu, trained online on {} ({} env steps)",
+        config.hidden, header.env, header.step
+    );
+    TanhGaussianPolicy::new(
+        layers,
+        header.obs_dim,
+        header.act_dim,
+        (config.log_std_min, config.log_std_max),
+        description,
+    )
+    .map_err(err)
 }
 
 /// Restores a full training state (networks, Adam moments and steps, RNG, step).

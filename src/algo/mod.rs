@@ -6,8 +6,11 @@
 //! - [`reg`], [`iql`], [`bc`]: one update step each, readable top to bottom.
 //! - [`Learner`]: networks + optimizers + step + RNG, i.e. everything a checkpoint holds.
 //! - [`checkpoint`]: safetensors save/load with metadata; [`trainer`]: the training loop.
-//! - [`policy`]: the trained actor as a [`crate::policy::Policy`], [`load_policy`].
-//! - [`sac`], [`online`]: online SAC (`reg sac`): its update, and the env loop with replay.
+//! - [`policy`]: the trained actors as plain-Rust [`crate::policy::Policy`]s (loaded by
+//!   [`load_policy`]); [`evaluate_checkpoint`]: a checkpoint rolled out in its env.
+//! - [`sac`]: online SAC (`reg sac`): its update, learner, env loop, replay and run loop.
+//!
+//! The run directory these loops write (file names, lock, log) is [`crate::run`]'s.
 
 pub mod adam;
 pub mod batch;
@@ -15,25 +18,22 @@ pub mod bc;
 pub mod checkpoint;
 pub mod common;
 pub mod config;
+pub mod evaluate;
 pub mod fused;
 pub mod inspect;
 pub mod iql;
 pub mod networks;
-pub mod online;
 pub mod overrides;
 pub mod policy;
-pub mod record;
 pub mod reg;
-pub mod replay;
-mod run_dir;
-pub mod runlog;
 pub mod sac;
 pub mod trainer;
 
 pub use checkpoint::{load_checkpoint, Checkpoint};
+pub use checkpoint::{load_policy, load_policy_with_header};
 pub use config::{Algo, PgBaseline, TrainConfig};
-pub use policy::{load_policy, GaussianPolicy};
-pub use run_dir::PROBES_FILE;
+pub use evaluate::{evaluate_checkpoint, CheckpointEvalError};
+pub use policy::GaussianPolicy;
 pub use trainer::{train, TrainOptions, TrainSummary};
 
 use crate::data::Transitions;
@@ -107,6 +107,9 @@ pub enum AlgoError {
         /// Its value.
         value: f64,
     },
+    /// The run directory cannot be used as asked, or a file in it cannot be accessed.
+    #[error(transparent)]
+    Run(#[from] crate::run::RunError),
     /// An environment error.
     #[error(transparent)]
     Env(#[from] crate::envs::EnvError),

@@ -3,11 +3,10 @@
 
 use super::config::{Activation, TrainConfig};
 use super::networks::Actor;
-use super::{checkpoint, AlgoError};
+use super::AlgoError;
 use crate::policy::{ActionSample, Policy};
 use rand_chacha::ChaCha8Rng;
 use rand_distr::{Distribution, StandardNormal};
-use std::path::Path;
 
 /// One dense layer, weight `out × in` row-major, kept transposed (`in × out`) as well so the
 /// forward pass runs over contiguous output lanes.
@@ -270,28 +269,6 @@ impl Policy for GaussianPolicy {
     }
 }
 
-/// Loads the policy of a checkpoint written by `reg train` or `reg sac`
-/// (`ckpt_*.safetensors`, `final.safetensors`). Errors name the file: missing, not a
-/// safetensors file, not a reg checkpoint, or tensors that do not fit the stored dims.
-pub fn load_policy(path: &Path) -> Result<Box<dyn Policy>, AlgoError> {
-    Ok(load_policy_with_header(path)?.1)
-}
-
-/// [`load_policy`] with the checkpoint's common metadata. Dispatches on the `algo` key:
-/// `sac` gives a [`TanhGaussianPolicy`], anything else the offline [`GaussianPolicy`].
-pub fn load_policy_with_header(
-    path: &Path,
-) -> Result<(checkpoint::CheckpointHeader, Box<dyn Policy>), AlgoError> {
-    let file = checkpoint::CheckpointFile::open(path)?;
-    let header = file.header()?;
-    if header.algo == super::sac::ALGO {
-        let policy = TanhGaussianPolicy::from_checkpoint(&file)?;
-        return Ok((header, Box::new(policy)));
-    }
-    drop(file);
-    Ok((header, Box::new(checkpoint::load_gaussian_policy(path)?.1)))
-}
-
 /// The SAC actor as a plain-Rust policy: `u ~ N(mean(s), exp(log_std(s))²)`, `a = tanh(u)`,
 /// with `[mean | raw_log_std] = MLP(s)` (ReLU) and `log_std` rescaled by tanh into
 /// `[log_std_min, log_std_max]` exactly as [`super::sac::SacActor`] does. Its deterministic
@@ -366,45 +343,6 @@ impl TanhGaussianPolicy {
             description,
         )
         .map_err(AlgoError::Config)
-    }
-
-    /// The actor of a SAC checkpoint (tensors `actor.l<i>.{weight,bias}`, shapes from the
-    /// stored `hyperparameters`).
-    pub fn from_checkpoint(
-        file: &checkpoint::CheckpointFile,
-    ) -> Result<TanhGaussianPolicy, AlgoError> {
-        let err = |message: String| AlgoError::Checkpoint {
-            path: file.path().to_path_buf(),
-            message,
-        };
-        let header = file.header()?;
-        let config: super::sac::SacConfig = file.parse("hyperparameters")?;
-        let mut layers = Vec::new();
-        let mut expect_in = header.obs_dim;
-        for i in 0..=config.hidden.len() {
-            let expect_out = config.hidden.get(i).copied().unwrap_or(2 * header.act_dim);
-            let (ws, w) = file.tensor(&format!("actor.l{i}.weight"))?;
-            let (bs, b) = file.tensor(&format!("actor.l{i}.bias"))?;
-            if ws != [expect_out, expect_in] || bs != [expect_out] {
-                return Err(err(format!(
-                    "actor.l{i}.weight has shape {ws:?} and actor.l{i}.bias {bs:?}, expected [{expect_out}, {expect_in}] and [{expect_out}]"
-                )));
-            }
-            layers.push((w, b));
-            expect_in = expect_out;
-        }
-        let description = format!(
-            "sac tanh-gaussian policy, hidden {:?} Relu, trained online on {} ({} env steps)",
-            config.hidden, header.env, header.step
-        );
-        TanhGaussianPolicy::new(
-            layers,
-            header.obs_dim,
-            header.act_dim,
-            (config.log_std_min, config.log_std_max),
-            description,
-        )
-        .map_err(err)
     }
 
     /// `(mean, log_std)` of the pre-tanh Gaussian for one observation.

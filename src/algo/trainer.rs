@@ -6,16 +6,16 @@
 //! evaluation), `ckpt_<step>.safetensors`, `final.safetensors`.
 
 use super::checkpoint::{self, load_checkpoint};
-use super::run_dir::{self, config_diff, fmt_mean, Interval, JsonlLog};
 use super::{AlgoError, Learner, StatsAccumulator, TrainConfig};
 use crate::data::Transitions;
 use crate::eval::{self, EvalOptions, EvalReport};
+use crate::run::log::JsonlLog;
+use crate::run::progress::{fmt_mean, progress_bar, Interval};
+use crate::run::{config_diff, RunDir};
 use candle_core::Device;
 use serde_json::{json, Value};
 use sha2::{Digest, Sha256};
 use std::path::PathBuf;
-
-pub use super::run_dir::{checkpoint_path, latest_checkpoint};
 
 /// How to run the loop (everything that is not a hyperparameter).
 #[derive(Debug, Clone, PartialEq)]
@@ -140,23 +140,19 @@ pub fn train_on(
             data.len()
         )));
     }
-    let env = crate::envs::make(&config.env)?;
-    if (env.obs_dim(), env.act_dim()) != (data.obs_dim, data.act_dim) {
+    let env = crate::envs::registry::resolve(&config.env)?.spec();
+    if (env.obs_dim, env.act_dim) != (data.obs_dim, data.act_dim) {
         return Err(data_err(format!(
             "observations/actions are {}/{} wide, env {} has {}/{}",
-            data.obs_dim,
-            data.act_dim,
-            config.env,
-            env.obs_dim(),
-            env.act_dim()
+            data.obs_dim, data.act_dim, config.env, env.obs_dim, env.act_dim
         )));
     }
-    drop(env);
     let sha = transitions_sha256(data);
     let out = &opts.out;
+    let run = RunDir::new(out);
     let device = device.clone();
 
-    let (start, _lock) = run_dir::start(out, opts.resume)?;
+    let (start, _lock) = run.start(opts.resume)?;
     let (mut learner, mut acc, resumed_from) = match start {
         Some(path) => {
             let ck = load_checkpoint(&path, &device)?;
@@ -179,7 +175,7 @@ pub fn train_on(
                     ),
                 });
             }
-            run_dir::truncate_log(out, ck.learner.step)?;
+            run.truncate_log(ck.learner.step)?;
             let from = ck.learner.step;
             (ck.learner, ck.log_acc, Some(from))
         }
@@ -188,9 +184,9 @@ pub fn train_on(
             (learner, StatsAccumulator::default(), None)
         }
     };
-    run_dir::write_config(out, &config)?;
+    run.write_config(&config)?;
     let mut log = JsonlLog::open(out)?;
-    let bar = run_dir::progress_bar(opts.progress, config.steps, learner.step);
+    let bar = progress_bar(opts.progress, config.steps, learner.step);
 
     let steps = config.steps;
     let evaluate = |learner: &Learner| -> Result<EvalReport, AlgoError> {
@@ -241,11 +237,11 @@ pub fn train_on(
             final_eval = Some(report);
         }
         if config.checkpoint_every > 0 && step % config.checkpoint_every == 0 && step < steps {
-            checkpoint::save(&learner, &sha, &acc, &checkpoint_path(out, step))?;
+            checkpoint::save(&learner, &sha, &acc, &run.checkpoint(step))?;
         }
     }
     bar.finish();
-    let final_checkpoint = out.join("final.safetensors");
+    let final_checkpoint = run.final_checkpoint();
     if !(resumed_from == Some(steps) && final_checkpoint.is_file()) {
         checkpoint::save(&learner, &sha, &acc, &final_checkpoint)?;
     }

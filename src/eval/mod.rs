@@ -245,71 +245,7 @@ pub fn rollout(
     }
 }
 
-/// Why a checkpoint could not be evaluated.
-#[derive(Debug, thiserror::Error)]
-pub enum CheckpointEvalError {
-    /// The checkpoint is missing, unreadable or malformed (the message names the file).
-    #[error(transparent)]
-    Checkpoint(#[from] crate::algo::AlgoError),
-    /// The env name does not resolve.
-    #[error(transparent)]
-    Env(#[from] EnvError),
-    /// The checkpoint was trained for another env or other dims.
-    #[error("checkpoint {path}: {message}")]
-    Mismatch {
-        /// The checkpoint.
-        path: std::path::PathBuf,
-        /// What does not fit.
-        message: String,
-    },
-    /// The rollouts failed.
-    #[error("checkpoint {}: {cause}", path.display())]
-    Eval {
-        /// The checkpoint.
-        path: std::path::PathBuf,
-        /// What failed (in the message, not as `source`, so that it prints once).
-        cause: EvalError,
-    },
-}
-
 /// The canonical env name of a user-given env or dataset name (`hopper-medium-v2` → `hopper`).
 pub fn canonical_env(name: &str) -> Result<String, EnvError> {
     Ok(envs::registry::resolve(name)?.name().to_string())
-}
-
-/// Loads the policy in `ckpt`, checks that it was trained for `env` (same canonical env up to
-/// AntMaze's goal schedule, same observation and action widths), and evaluates it there.
-pub fn evaluate_checkpoint(
-    env: &str,
-    ckpt: &std::path::Path,
-    opts: &EvalOptions,
-) -> Result<EvalReport, CheckpointEvalError> {
-    let canonical = canonical_env(env)?;
-    let (info, policy) = crate::algo::policy::load_policy_with_header(ckpt)?;
-    let family = |s: &str| s.strip_suffix("-v0").unwrap_or(s).to_string();
-    let mismatch = |message: String| CheckpointEvalError::Mismatch {
-        path: ckpt.to_path_buf(),
-        message,
-    };
-    if family(&canonical) != family(&info.env) {
-        return Err(mismatch(format!(
-            "trained on env {} (dataset {}), cannot be evaluated on {canonical}",
-            info.env, info.dataset
-        )));
-    }
-    let probe = envs::make(env)?;
-    if (probe.obs_dim(), probe.act_dim()) != (info.obs_dim, info.act_dim) {
-        return Err(mismatch(format!(
-            "policy takes {}-wide observations and gives {}-wide actions, env {canonical} has {} and {}",
-            info.obs_dim,
-            info.act_dim,
-            probe.obs_dim(),
-            probe.act_dim()
-        )));
-    }
-    drop(probe);
-    evaluate(env, policy.as_ref(), opts).map_err(|cause| CheckpointEvalError::Eval {
-        path: ckpt.to_path_buf(),
-        cause,
-    })
 }

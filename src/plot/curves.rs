@@ -2,7 +2,7 @@
 //!
 //! A run folder holds `config.json` (the resolved training configuration: at least `algo`,
 //! `seed`, `dataset` and/or `env`, `alpha`, `lambda`; other keys are ignored) and `log.jsonl`
-//! (read by [`crate::algo::runlog`]; every eval line must have a `score_mean` here).
+//! (read by [`crate::run::log`]; every eval line must have a `score_mean` here).
 //! [`group_runs`] groups runs by task and algorithm (REG with λ = 0 is its own group,
 //! `reg (λ=0)`), [`score_curve`] and [`train_curve`] average over the runs (seeds) of a group,
 //! and [`draw_learning_curves`] draws normalized score vs steps (mean ± std band over seeds)
@@ -12,14 +12,15 @@ use super::{
     draw_err, ensure_font, ensure_parent, format_step, padded_range, series_color, PlotError,
     Result, FONT_FAMILY, PALETTE,
 };
-use crate::algo::runlog;
+use crate::run::log;
+use crate::run::{CONFIG_FILE, LOG_FILE};
 use plotters::coord::combinators::IntoLogRange;
 use plotters::prelude::*;
 use serde_json::Value;
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 
-pub use crate::algo::runlog::{EvalRecord, TrainRecord};
+pub use crate::run::log::{EvalRecord, TrainRecord};
 
 /// What `config.json` says about a run (the keys the figures need).
 #[derive(Debug, Clone, PartialEq)]
@@ -76,9 +77,9 @@ pub fn read_run(dir: &Path) -> Result<Run> {
         })?;
         Ok((path, text))
     };
-    let (config_path, config_text) = read("config.json")?;
+    let (config_path, config_text) = read(CONFIG_FILE)?;
     let info = parse_config(&config_path, &config_text)?;
-    let (log_path, log_text) = read("log.jsonl")?;
+    let (log_path, log_text) = read(LOG_FILE)?;
     let (train, eval) = parse_log(&log_path, &log_text)?;
     Ok(Run {
         dir: dir.to_path_buf(),
@@ -144,7 +145,7 @@ pub fn parse_log(path: &Path, text: &str) -> Result<(Vec<TrainRecord>, Vec<EvalR
         line,
         msg,
     };
-    let log = runlog::parse(path, text).map_err(|e| parse_err(e.line, e.message))?;
+    let log = log::parse(path, text).map_err(|e| parse_err(e.line, e.message))?;
     if let Some(e) = log.eval.iter().find(|e| e.score_mean.is_none()) {
         return Err(parse_err(
             e.line,

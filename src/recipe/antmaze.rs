@@ -447,7 +447,7 @@ pub fn goal_policy(run: &Path) -> Result<(Box<dyn Policy>, Provenance), AntMazeE
     let sac = super::SacRun::open(run).map_err(AntMazeError::from)?;
     if sac.env != antgoal::NAME {
         return Err(super::RecipeError::Run {
-            path: run.join("config.json"),
+            path: crate::run::RunDir::new(run).config(),
             detail: format!(
                 "the run trained env {:?}; AntMaze datasets need a goal-reaching ant \
                  (`reg sac --env {}`)",

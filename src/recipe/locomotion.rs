@@ -277,7 +277,8 @@ pub struct SacRun {
     pub gone: Vec<EvalPoint>,
 }
 
-pub use crate::algo::PROBES_FILE;
+use crate::run::RunDir;
+pub use crate::run::PROBES_FILE;
 
 /// One line of [`PROBES_FILE`]: a probe and the settings it was made with.
 #[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
@@ -303,7 +304,7 @@ fn read_text(path: &Path, what: &str) -> Result<String, RecipeError> {
 
 /// `(step, return_mean, score_mean)` of every eval line of a `log.jsonl`, by step.
 fn read_evals(log_path: &Path) -> Result<Vec<(usize, f64, Option<f64>)>, RecipeError> {
-    let log = crate::algo::runlog::read(log_path).map_err(|e| run_err(log_path, e.detail()))?;
+    let log = crate::run::log::read(log_path).map_err(|e| run_err(log_path, e.detail()))?;
     let mut evals = Vec::new();
     for e in &log.eval {
         let return_mean = e.return_mean.filter(|r| r.is_finite()).ok_or_else(|| {
@@ -331,7 +332,8 @@ impl SacRun {
         if !dir.is_dir() {
             return Err(run_err(dir, "not a run directory (does not exist)"));
         }
-        let config_path = dir.join("config.json");
+        let files = RunDir::new(dir);
+        let config_path = files.config();
         let config: serde_json::Value =
             serde_json::from_str(&read_text(&config_path, "the run's config")?)
                 .map_err(|e| run_err(&config_path, format!("not valid JSON: {e}")))?;
@@ -342,13 +344,13 @@ impl SacRun {
             .to_string();
         let seed = config.get("seed").and_then(|v| v.as_u64());
 
-        let log_path = dir.join("log.jsonl");
+        let log_path = files.log();
         let all = read_evals(&log_path)?;
         let last_step = all.last().map(|e| e.0);
-        let fin = dir.join("final.safetensors");
+        let fin = files.final_checkpoint();
         let (mut evals, mut gone) = (Vec::new(), Vec::new());
         for (step, return_mean, score_mean) in all {
-            let numbered = dir.join(format!("ckpt_{step}.safetensors"));
+            let numbered = files.checkpoint(step);
             let (checkpoint, exists) = if numbered.is_file() {
                 (numbered, true)
             } else if Some(step) == last_step && fin.is_file() {
@@ -532,7 +534,7 @@ pub struct Plan {
 /// Opens a run and checks it trained `env`.
 fn open_run(dir: &Path, env: EnvKind, env_arg: &str) -> Result<SacRun, RecipeError> {
     let run = SacRun::open(dir)?;
-    let config = dir.join("config.json");
+    let config = RunDir::new(dir).config();
     let run_kind = crate::envs::registry::resolve(&run.env)
         .map_err(|e| run_err(&config, format!("env {:?}: {e}", run.env)))?;
     if run_kind != env {

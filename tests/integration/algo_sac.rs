@@ -6,10 +6,10 @@ use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use reg::algo::batch::Batch;
 use reg::algo::checkpoint::{read_header, read_info};
-use reg::algo::online::{self, SacLearner, SacOptions};
 use reg::algo::policy::{log_one_minus_tanh_sq, sample_tanh_gaussian, TanhGaussianPolicy};
-use reg::algo::replay::{ReplayBuffer, ReplayRow};
-use reg::algo::sac::{self, SacConfig};
+use reg::algo::sac as online;
+use reg::algo::sac::replay::{ReplayBuffer, ReplayRow};
+use reg::algo::sac::{self, SacConfig, SacLearner, SacOptions};
 use reg::data::{Dataset, ReadOptions};
 use serde_json::Value;
 use std::path::Path;
@@ -313,11 +313,11 @@ fn replay_file_checkpoints_and_policy_loading() {
         assert!(log_std[i] >= -5.0 && log_std[i] <= 2.0);
     }
     // reg-eval runs on it.
-    let out = Command::new(env!("CARGO_BIN_EXE_reg-eval"))
-        .args(["--env", "hopper", "--episodes", "2", "--json", "--ckpt"])
-        .arg(&fin)
-        .output()
-        .unwrap();
+    let out = crate::train_support::output(
+        Command::new(env!("CARGO_BIN_EXE_reg-eval"))
+            .args(["--env", "hopper", "--episodes", "2", "--json", "--ckpt"])
+            .arg(&fin),
+    );
     assert!(
         out.status.success(),
         "{}",

@@ -291,10 +291,7 @@ fn a_child_started_during_a_write_does_not_hold_the_file() {
     let out = dir.path().join("written.hdf5");
     let mut w = DatasetWriter::create(&out).unwrap();
     w.add_column("rewards", 0, false).unwrap();
-    let mut child = std::process::Command::new("sleep")
-        .arg("30")
-        .spawn()
-        .unwrap();
+    let mut child = crate::train_support::spawn(std::process::Command::new("sleep").arg("30"));
     let fds: Vec<String> = std::fs::read_dir(format!("/proc/{}/fd", child.id()))
         .unwrap()
         .filter_map(|e| std::fs::read_link(e.ok()?.path()).ok())

@@ -54,16 +54,13 @@ fn variants(bytes: &[u8], seed: u64, count: usize) -> Vec<(String, Vec<u8>)> {
 /// Runs `bin args`, killing it after [`HANG`]; returns (exit code, stderr), or panics naming
 /// `case` on a hang or a death by signal.
 fn run(bin: &str, args: &[&str], case: &str) -> (i32, String) {
-    let mut child = {
-        let _g = crate::train_support::hdf5_guard();
+    let mut child = crate::train_support::spawn(
         Command::new(bin)
             .args(args)
             .env("RAYON_NUM_THREADS", "1")
             .stdout(Stdio::null())
-            .stderr(Stdio::piped())
-            .spawn()
-            .unwrap()
-    };
+            .stderr(Stdio::piped()),
+    );
     let start = Instant::now();
     loop {
         if let Some(status) = child.try_wait().unwrap() {

@@ -429,8 +429,8 @@ fn unknown_names_are_rejected_with_suggestions() {
 
 #[test]
 fn reg_rollout_runs_antmaze() {
-    let out = std::process::Command::new(env!("CARGO_BIN_EXE_reg"))
-        .args([
+    let out =
+        crate::train_support::output(std::process::Command::new(env!("CARGO_BIN_EXE_reg")).args([
             "rollout",
             "--env",
             "antmaze-umaze-v2",
@@ -438,9 +438,7 @@ fn reg_rollout_runs_antmaze() {
             "1",
             "--seed",
             "4",
-        ])
-        .output()
-        .unwrap();
+        ]));
     let stdout = String::from_utf8_lossy(&out.stdout);
     assert!(
         out.status.success(),

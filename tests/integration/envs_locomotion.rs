@@ -446,7 +446,7 @@ fn reg_command(args: &[&str]) -> std::process::Command {
 }
 
 fn reg_cli(args: &[&str]) -> std::process::Output {
-    reg_command(args).output().expect("run the reg binary")
+    crate::train_support::output(&mut reg_command(args))
 }
 
 #[test]
@@ -542,22 +542,22 @@ fn reg_bench_prints_json_measurements() {
 /// elementwise pool is off, and small matmuls stay on one thread (gemm's split threshold).
 #[test]
 fn reg_bench_training_rows_record_the_thread_settings() {
-    let out = reg_command(&[
-        "bench",
-        "--only",
-        "train",
-        "--train-algo",
-        "bc",
-        "--train-steps",
-        "1",
-        "--repeats",
-        "1",
-        "--json",
-    ])
-    .env("RAYON_NUM_THREADS", "1")
-    .env_remove("CANDLE_NUM_THREADS")
-    .output()
-    .expect("run the reg binary");
+    let out = crate::train_support::output(
+        reg_command(&[
+            "bench",
+            "--only",
+            "train",
+            "--train-algo",
+            "bc",
+            "--train-steps",
+            "1",
+            "--repeats",
+            "1",
+            "--json",
+        ])
+        .env("RAYON_NUM_THREADS", "1")
+        .env_remove("CANDLE_NUM_THREADS"),
+    );
     assert!(
         out.status.success(),
         "{}",

@@ -110,11 +110,11 @@ fn unknown_names_and_bad_returns_are_rejected() {
 }
 
 fn reg(args: &[&str]) -> std::process::Output {
-    Command::new(env!("CARGO_BIN_EXE_reg"))
-        .arg("score")
-        .args(args)
-        .output()
-        .unwrap()
+    crate::train_support::output(
+        Command::new(env!("CARGO_BIN_EXE_reg"))
+            .arg("score")
+            .args(args),
+    )
 }
 
 #[test]

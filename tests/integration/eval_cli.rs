@@ -1,17 +1,18 @@
 //! `reg-eval` end to end: JSON output equal to the library's evaluation, and clear non-zero
 //! exits for missing, corrupt, mismatched checkpoints and unknown envs.
 
+use reg::algo::evaluate_checkpoint;
 use reg::algo::{checkpoint, train, Algo, Learner, StatsAccumulator, TrainConfig, TrainOptions};
-use reg::eval::{evaluate_checkpoint, EvalOptions};
+use reg::eval::EvalOptions;
 use std::path::Path;
 use std::process::{Command, Output};
 
 fn reg_eval(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_reg-eval"))
-        .args(args)
-        .env("RAYON_NUM_THREADS", "2")
-        .output()
-        .unwrap()
+    crate::train_support::output(
+        Command::new(env!("CARGO_BIN_EXE_reg-eval"))
+            .args(args)
+            .env("RAYON_NUM_THREADS", "2"),
+    )
 }
 
 fn stderr(o: &Output) -> String {
@@ -69,7 +70,7 @@ fn reg_eval_prints_the_library_evaluation() {
         seed: 3,
         goal: None,
     };
-    let lib = evaluate_checkpoint("pointmass", &ckpt, &opts).unwrap();
+    let lib = evaluate_checkpoint(Some("pointmass"), &ckpt, &opts).unwrap();
     assert_eq!(v["return_mean"].as_f64().unwrap(), lib.return_mean);
     assert_eq!(v["episodes"].as_array().unwrap().len(), 4);
     assert_eq!(v["episodes"][0]["seed"], 3);
@@ -266,11 +267,11 @@ fn evaluation_traces_follow_the_episode() {
         goal: Some([0.75, 8.75]),
     };
     assert!(
-        evaluate_checkpoint("pointmass", &ckpt, &opts).is_err(),
+        evaluate_checkpoint(Some("pointmass"), &ckpt, &opts).is_err(),
         "pointmass's goal is fixed"
     );
     let opts = EvalOptions { goal: None, ..opts };
-    let report = evaluate_checkpoint("pointmass", &ckpt, &opts).unwrap();
+    let report = evaluate_checkpoint(Some("pointmass"), &ckpt, &opts).unwrap();
     for e in &report.episodes {
         assert_eq!(e.trace.positions.len(), e.length + 1);
         assert_eq!(e.trace.rewards.len(), e.length);
@@ -287,8 +288,9 @@ fn evaluation_traces_follow_the_episode() {
 /// cause as `source` would print it again in every `error: a: b` chain).
 #[test]
 fn a_failed_rollout_is_reported_once_with_the_checkpoint() {
+    use reg::algo::CheckpointEvalError;
     use reg::envs::EnvError;
-    use reg::eval::{CheckpointEvalError, EvalError};
+    use reg::eval::EvalError;
     let nan = || EnvError::NonFiniteAction {
         env: "hopper".into(),
         index: 0,

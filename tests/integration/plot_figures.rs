@@ -421,19 +421,19 @@ fn reg_plot_cli_writes_the_png_and_rejects_bad_logs() {
     let dir = tempfile::tempdir().unwrap();
     let runs = sample_runs(dir.path());
     let out = dir.path().join("curves.png");
-    let o = std::process::Command::new(env!("CARGO_BIN_EXE_reg"))
-        .arg("plot")
-        .args(&runs)
-        .args([
-            "--out".as_ref(),
-            out.as_os_str(),
-            "--width".as_ref(),
-            "800".as_ref(),
-            "--height".as_ref(),
-            "450".as_ref(),
-        ])
-        .output()
-        .unwrap();
+    let o = crate::train_support::output(
+        std::process::Command::new(env!("CARGO_BIN_EXE_reg"))
+            .arg("plot")
+            .args(&runs)
+            .args([
+                "--out".as_ref(),
+                out.as_os_str(),
+                "--width".as_ref(),
+                "800".as_ref(),
+                "--height".as_ref(),
+                "450".as_ref(),
+            ]),
+    );
     let stdout = String::from_utf8_lossy(&o.stdout);
     assert!(
         o.status.success(),
@@ -452,13 +452,13 @@ fn reg_plot_cli_writes_the_png_and_rejects_bad_logs() {
         "{\"kind\":\"train\",\"step\":1}\n{\"kind\":\"eval\",\"step\":\n",
     )
     .unwrap();
-    let o = std::process::Command::new(env!("CARGO_BIN_EXE_reg"))
-        .arg("plot")
-        .args(&runs)
-        .arg("--out")
-        .arg(&out)
-        .output()
-        .unwrap();
+    let o = crate::train_support::output(
+        std::process::Command::new(env!("CARGO_BIN_EXE_reg"))
+            .arg("plot")
+            .args(&runs)
+            .arg("--out")
+            .arg(&out),
+    );
     let stderr = String::from_utf8_lossy(&o.stderr);
     assert!(!o.status.success());
     assert!(stderr.contains("reg_s1/log.jsonl:2:"), "{stderr}");
@@ -468,23 +468,23 @@ fn reg_plot_cli_writes_the_png_and_rejects_bad_logs() {
 fn reg_figure_cli_writes_the_png() {
     let dir = tempfile::tempdir().unwrap();
     let out = dir.path().join("fig.png");
-    let o = std::process::Command::new(env!("CARGO_BIN_EXE_reg"))
-        .args([
-            "figure",
-            "regression",
-            "--steps",
-            "40",
-            "--points",
-            "60",
-            "--width",
-            "600",
-            "--height",
-            "500",
-            "--out",
-        ])
-        .arg(&out)
-        .output()
-        .unwrap();
+    let o = crate::train_support::output(
+        std::process::Command::new(env!("CARGO_BIN_EXE_reg"))
+            .args([
+                "figure",
+                "regression",
+                "--steps",
+                "40",
+                "--points",
+                "60",
+                "--width",
+                "600",
+                "--height",
+                "500",
+                "--out",
+            ])
+            .arg(&out),
+    );
     let stdout = String::from_utf8_lossy(&o.stdout);
     assert!(
         o.status.success(),

@@ -12,11 +12,11 @@ use std::path::{Path, PathBuf};
 use std::process::{Command, Output};
 
 fn reg(dir: &Path, args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_reg"))
-        .args(args)
-        .current_dir(dir)
-        .output()
-        .unwrap()
+    crate::train_support::output(
+        Command::new(env!("CARGO_BIN_EXE_reg"))
+            .args(args)
+            .current_dir(dir),
+    )
 }
 
 fn stdout(o: &Output) -> String {
@@ -446,22 +446,19 @@ fn dry_run_and_slurm_describe_the_same_grid() {
     }
     assert!(script.contains("--report"), "documents the reporting step");
     assert!(!dir.join("results").exists(), "--slurm runs nothing");
-    let syntax = Command::new("bash")
-        .arg("-n")
-        .arg(dir.join("job.sh"))
-        .output()
-        .unwrap();
+    let syntax =
+        crate::train_support::output(Command::new("bash").arg("-n").arg(dir.join("job.sh")));
     assert!(syntax.status.success(), "{}", stderr(&syntax));
 
     // Array index 1 (hopper-random-v2, reg, seed 4) as Slurm would run it; --report then
     // writes its summary and counts it in the table.
-    let o = Command::new("bash")
-        .arg("job.sh")
-        .current_dir(dir)
-        .env("SLURM_ARRAY_TASK_ID", "1")
-        .env("SLURM_CPUS_PER_TASK", "1")
-        .output()
-        .unwrap();
+    let o = crate::train_support::output(
+        Command::new("bash")
+            .arg("job.sh")
+            .current_dir(dir)
+            .env("SLURM_ARRAY_TASK_ID", "1")
+            .env("SLURM_CPUS_PER_TASK", "1"),
+    );
     assert!(o.status.success(), "{}{}", stdout(&o), stderr(&o));
     let run = dir.join("results/hopper-random-v2/reg/seed4");
     assert!(run.join("final.safetensors").is_file());
@@ -469,12 +466,12 @@ fn dry_run_and_slurm_describe_the_same_grid() {
     let log = std::fs::read_to_string(run.join("train.log")).unwrap();
     assert!(log.contains("final evaluation"), "{log}");
     // A second execution of the same index leaves the finished run alone.
-    let o = Command::new("bash")
-        .arg("job.sh")
-        .current_dir(dir)
-        .env("SLURM_ARRAY_TASK_ID", "1")
-        .output()
-        .unwrap();
+    let o = crate::train_support::output(
+        Command::new("bash")
+            .arg("job.sh")
+            .current_dir(dir)
+            .env("SLURM_ARRAY_TASK_ID", "1"),
+    );
     assert!(stdout(&o).contains("finished already"), "{}", stdout(&o));
     assert_eq!(std::fs::read_to_string(run.join("train.log")).unwrap(), log);
 

@@ -3,8 +3,9 @@
 
 use crate::train_support::pointmass_transitions;
 use reg::algo::checkpoint::{load_checkpoint, read_info};
+use reg::algo::evaluate_checkpoint;
 use reg::algo::{train, Algo, TrainConfig, TrainOptions};
-use reg::eval::{evaluate_checkpoint, EvalOptions};
+use reg::eval::EvalOptions;
 use safetensors::SafeTensors;
 use serde_json::Value;
 use std::path::Path;
@@ -203,8 +204,12 @@ fn saved_checkpoint_evaluates_to_the_logged_return() {
         seed: c.eval_seed_at(60),
         goal: None,
     };
-    let report =
-        evaluate_checkpoint("pointmass", &dir.path().join("final.safetensors"), &opts).unwrap();
+    let report = evaluate_checkpoint(
+        Some("pointmass"),
+        &dir.path().join("final.safetensors"),
+        &opts,
+    )
+    .unwrap();
     assert_eq!(
         report.return_mean,
         last_eval["return_mean"].as_f64().unwrap()
@@ -214,8 +219,12 @@ fn saved_checkpoint_evaluates_to_the_logged_return() {
         seed: c.eval_seed_at(30),
         ..opts
     };
-    let other =
-        evaluate_checkpoint("pointmass", &dir.path().join("final.safetensors"), &first).unwrap();
+    let other = evaluate_checkpoint(
+        Some("pointmass"),
+        &dir.path().join("final.safetensors"),
+        &first,
+    )
+    .unwrap();
     assert_ne!(other.return_mean, report.return_mean);
     let returns: Vec<f64> = report.episodes.iter().map(|e| e.ret).collect();
     let logged: Vec<f64> = last_eval["returns"]
@@ -259,11 +268,11 @@ fn run_directory_misuse_is_refused() {
 
 /// Runs `reg` with `args`.
 fn reg_cli(args: &[&str]) -> std::process::Output {
-    std::process::Command::new(env!("CARGO_BIN_EXE_reg"))
-        .args(args)
-        .env("RAYON_NUM_THREADS", "1")
-        .output()
-        .unwrap()
+    crate::train_support::output(
+        std::process::Command::new(env!("CARGO_BIN_EXE_reg"))
+            .args(args)
+            .env("RAYON_NUM_THREADS", "1"),
+    )
 }
 
 /// Identical runs write identical files, byte for byte (the header's keys in a fixed order).
@@ -313,11 +322,11 @@ fn broken_tensors_in_a_checkpoint_are_named() {
         nan[start + 4 * k..start + 4 * k + 4].copy_from_slice(&f32::NAN.to_le_bytes());
     }
     std::fs::write(&ckpt, &nan).unwrap();
-    let o = std::process::Command::new(env!("CARGO_BIN_EXE_reg-eval"))
-        .args(["--env", "pointmass", "--episodes", "1", "--ckpt"])
-        .arg(&ckpt)
-        .output()
-        .unwrap();
+    let o = crate::train_support::output(
+        std::process::Command::new(env!("CARGO_BIN_EXE_reg-eval"))
+            .args(["--env", "pointmass", "--episodes", "1", "--ckpt"])
+            .arg(&ckpt),
+    );
     let err = String::from_utf8_lossy(&o.stderr);
     assert!(!o.status.success());
     assert!(
@@ -369,22 +378,22 @@ fn a_run_directory_belongs_to_one_process() {
     let dir = tempfile::tempdir().unwrap();
     let out = dir.path().join("sac");
     let out_s = out.to_str().unwrap();
-    let mut first = std::process::Command::new(env!("CARGO_BIN_EXE_reg"))
-        .args([
-            "sac",
-            "--env",
-            "pointmass",
-            "--steps",
-            "1000000",
-            "--quiet",
-            "--out",
-            out_s,
-        ])
-        .env("RAYON_NUM_THREADS", "1")
-        .stdout(std::process::Stdio::null())
-        .stderr(std::process::Stdio::null())
-        .spawn()
-        .unwrap();
+    let mut first = crate::train_support::spawn(
+        std::process::Command::new(env!("CARGO_BIN_EXE_reg"))
+            .args([
+                "sac",
+                "--env",
+                "pointmass",
+                "--steps",
+                "1000000",
+                "--quiet",
+                "--out",
+                out_s,
+            ])
+            .env("RAYON_NUM_THREADS", "1")
+            .stdout(std::process::Stdio::null())
+            .stderr(std::process::Stdio::null()),
+    );
     let pid = first.id().to_string();
     let lock = out.join(".lock");
     let deadline = std::time::Instant::now() + std::time::Duration::from_secs(30);
@@ -489,7 +498,7 @@ fn the_python_example_reproduces_the_deterministic_action() {
         checkpoint_every: 0,
         ..SacConfig::defaults("pointmass")
     };
-    let opts = reg::algo::online::SacOptions {
+    let opts = reg::algo::sac::SacOptions {
         out: sac.clone(),
         resume: false,
         progress: false,
@@ -497,7 +506,7 @@ fn the_python_example_reproduces_the_deterministic_action() {
     };
     {
         let _g = crate::train_support::hdf5_guard();
-        reg::algo::online::run(sac_config, &opts).unwrap();
+        reg::algo::sac::run(sac_config, &opts).unwrap();
     }
     checkpoints.push(sac.join("final.safetensors"));
     let script = Path::new(env!("CARGO_MANIFEST_DIR")).join("examples/python/policy.py");
@@ -510,13 +519,7 @@ fn the_python_example_reproduces_the_deterministic_action() {
                 ckpt.to_str().unwrap().to_string(),
             ];
             args.extend(obs.iter().map(|x| x.to_string()));
-            let o = {
-                let _g = crate::train_support::hdf5_guard();
-                std::process::Command::new("python3")
-                    .args(&args)
-                    .output()
-                    .unwrap()
-            };
+            let o = crate::train_support::output(std::process::Command::new("python3").args(&args));
             assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
             let got: Vec<f64> = String::from_utf8_lossy(&o.stdout)
                 .lines()

@@ -161,18 +161,15 @@ fn reg_train_runs_resumes_and_evaluates() {
         text(&out)
     );
 
-    let out = Command::new(env!("CARGO_BIN_EXE_reg-eval"))
-        .args([
-            "--env",
-            "hopper-random-v2",
-            "--ckpt",
-            ckpt.to_str().unwrap(),
-            "--episodes",
-            "2",
-            "--json",
-        ])
-        .output()
-        .unwrap();
+    let out = crate::train_support::output(Command::new(env!("CARGO_BIN_EXE_reg-eval")).args([
+        "--env",
+        "hopper-random-v2",
+        "--ckpt",
+        ckpt.to_str().unwrap(),
+        "--episodes",
+        "2",
+        "--json",
+    ]));
     assert!(out.status.success(), "{}", text(&out));
     let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
     assert!(v["score_mean"].as_f64().is_some());

@@ -4,22 +4,22 @@
 use std::process::Command;
 
 fn train(device: &str, out: &std::path::Path) -> std::process::Output {
-    Command::new(env!("CARGO_BIN_EXE_reg"))
-        .args(["train", "--dataset", "tests/fixtures/hopper_medium-v2.hdf5"])
-        .args([
-            "--algo",
-            "bc",
-            "--steps",
-            "3",
-            "--batch",
-            "8",
-            "--eval-episodes",
-            "0",
-        ])
-        .args(["--quiet", "--device", device, "--out"])
-        .arg(out)
-        .output()
-        .expect("reg runs")
+    crate::train_support::output(
+        Command::new(env!("CARGO_BIN_EXE_reg"))
+            .args(["train", "--dataset", "tests/fixtures/hopper_medium-v2.hdf5"])
+            .args([
+                "--algo",
+                "bc",
+                "--steps",
+                "3",
+                "--batch",
+                "8",
+                "--eval-episodes",
+                "0",
+            ])
+            .args(["--quiet", "--device", device, "--out"])
+            .arg(out),
+    )
 }
 
 #[test]

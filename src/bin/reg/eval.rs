@@ -3,8 +3,9 @@
 //! per-episode returns and the normalized score.
 
 use anyhow::{bail, Context};
+use reg::algo::evaluate_checkpoint;
 use reg::envs::EnvKind;
-use reg::eval::{evaluate_checkpoint, EvalOptions, EvalReport};
+use reg::eval::{EvalOptions, EvalReport};
 use reg::plot::maze;
 use std::path::{Path, PathBuf};
 
@@ -60,13 +61,9 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         seed: args.seed,
         goal,
     };
-    let env = match &args.env {
-        Some(env) => env.clone(),
-        None => reg::algo::checkpoint::read_header(&args.ckpt)?.env,
-    };
-    let report = evaluate_checkpoint(&env, &args.ckpt, &opts)?;
+    let report = evaluate_checkpoint(args.env.as_deref(), &args.ckpt, &opts)?;
     if let Some(out) = &args.plot {
-        plot(&env, &report, out).with_context(|| format!("--plot {}", out.display()))?;
+        plot(&report.env, &report, out).with_context(|| format!("--plot {}", out.display()))?;
     }
     if args.json {
         let v = serde_json::json!({

@@ -1,9 +1,9 @@
 //! `reg sac`: online Soft Actor-Critic in a native env (the agent D4RL's datasets came from).
 
 use anyhow::{bail, Context};
-use reg::algo::online::{self, SacOptions};
 use reg::algo::overrides::Overrides;
 use reg::algo::sac::SacConfig;
+use reg::algo::sac::{self as online, SacOptions};
 use std::path::PathBuf;
 
 /// Arguments of `reg sac`. Flags left out take the defaults shown, or on `--resume` the

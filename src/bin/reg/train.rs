@@ -208,7 +208,7 @@ pub(crate) fn stored_config<T: serde::de::DeserializeOwned>(
     resume: bool,
     what: &str,
 ) -> anyhow::Result<Option<T>> {
-    let stored = out.join("config.json");
+    let stored = reg::run::RunDir::new(out).config();
     if !(resume && stored.is_file()) {
         return Ok(None);
     }

@@ -139,9 +139,10 @@ pub fn learner_bits(l: &reg::algo::Learner) -> Vec<(String, Vec<u32>)> {
 }
 
 /// libhdf5 opens files inheritable and locks them; reg marks each descriptor close-on-exec
-/// right after the open (tests/integration/data_files.rs checks it). A `reg` child spawned in that instant
-/// would still hold the file's lock, so a test binary's HDF5 opens and its spawns take turns
-/// through this guard (tests run in parallel).
+/// right after the open (tests/integration/data_files.rs checks it), and the tests' own HDF5
+/// edits hold this guard from open to close. Every child of the test process is spawned under
+/// it too ([`reg_output`], [`output`], [`spawn`]), so that no child inherits a descriptor, and
+/// with it a lock another test will need (the tests run in parallel in one process).
 static HDF5_FDS: std::sync::Mutex<()> = std::sync::Mutex::new(());
 
 /// Held while this process opens an HDF5 file.
@@ -163,4 +164,27 @@ pub fn reg_output(args: &[&str]) -> std::process::Output {
             .unwrap()
     };
     child.wait_with_output().unwrap()
+}
+
+/// Runs `command` to its end with stdout and stderr captured, spawned under [`hdf5_guard`]:
+/// every child of this test process starts through here or [`spawn`], so that none inherits
+/// a descriptor of an HDF5 file another test holds open at that moment.
+pub fn output(command: &mut std::process::Command) -> std::process::Output {
+    use std::process::Stdio;
+    let child = {
+        let _g = hdf5_guard();
+        command
+            .stdin(Stdio::null())
+            .stdout(Stdio::piped())
+            .stderr(Stdio::piped())
+            .spawn()
+            .unwrap()
+    };
+    child.wait_with_output().unwrap()
+}
+
+/// Starts `command` under [`hdf5_guard`] (its streams as the caller set them).
+pub fn spawn(command: &mut std::process::Command) -> std::process::Child {
+    let _g = hdf5_guard();
+    command.spawn().unwrap()
 }

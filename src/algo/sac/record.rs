@@ -12,16 +12,16 @@
 //! silently different buffer. The log-probabilities are stored, not derived, and the digest
 //! does not cover them (chunks already written keep their format).
 
-use super::checkpoint::{self, CheckpointFile};
 use super::replay::ReplayRow;
-use super::AlgoError;
+use crate::algo::checkpoint::{self, CheckpointFile};
+use crate::algo::AlgoError;
 use candle_core::{Device, Tensor};
 use sha2::{Digest, Sha256};
 use std::collections::HashMap;
 use std::path::{Path, PathBuf};
 
 /// The record's folder inside a run directory.
-pub const RECORD_DIR: &str = "record";
+pub use crate::run::RECORD_DIR;
 
 /// The actions of one interval as the loop produces them, with the digest of their rows.
 #[derive(Debug, Clone)]

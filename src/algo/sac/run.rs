@@ -5,7 +5,7 @@
 //! Each env step: an action (uniform random for the first `warmup` steps, then a sample
 //! of the current policy), rounded to f32 (the precision the replay keeps), one env step,
 //! one row into the replay buffer and the action record; after the warm-up, one
-//! [`sac::update`] per env step. Episodes end at a termination or at the time limit; the
+//! [`super::update()`] per env step. Episodes end at a termination or at the time limit; the
 //! env is then reset.
 //!
 //! Run directory (`--out`):
@@ -39,24 +39,20 @@
 //! which is how D4RL's episode split finds it). A resumed run is therefore a valid
 //! continuation, not a bit-identical replay of an uninterrupted one.
 
-use super::checkpoint::{self, json, CheckpointFile};
-use super::policy::{sample_tanh_gaussian, TanhGaussianPolicy};
+use super::config::SacConfig;
+use super::env_loop::{Episode, SacLoop};
+use super::learner::{train_record, SacAccumulator, SacLearner};
 use super::record::{self, RecordChunk};
-use super::replay::{f32s, ReplayBuffer, ReplayRow, REPLAY_FILE};
-use super::run_dir::{self, checkpoint_path, config_diff, fmt_mean, Interval, JsonlLog};
-use super::sac::{self, SacConfig, SacNets, SacOptimizers, SacStats};
-use super::trainer::eval_record;
-use super::AlgoError;
+use super::replay::{ReplayBuffer, REPLAY_FILE};
+use crate::algo::trainer::eval_record;
+use crate::algo::AlgoError;
 use crate::data::{DataError, MetaValue};
-use crate::envs::Env;
 use crate::eval::{self, EvalOptions, EvalReport};
-use crate::policy::ActionSample;
-use candle_core::{Device, Tensor};
-use rand::Rng;
-use rand_chacha::ChaCha8Rng;
-use serde::{Deserialize, Serialize};
-use serde_json::{json, Value};
-use std::collections::HashMap;
+use crate::run::log::{truncate_jsonl, JsonlLog};
+use crate::run::progress::{fmt_mean, progress_bar, Interval};
+use crate::run::{config_diff, lock::lock, RunDir};
+use candle_core::Device;
+use serde_json::json;
 use std::path::{Path, PathBuf};
 
 /// How to run the loop (everything that is not a hyperparameter).
@@ -89,218 +85,6 @@ pub struct SacSummary {
     pub replay_rows: usize,
 }
 
-/// Running sums of [`SacStats`] over a log interval (saved in checkpoints).
-#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
-pub struct SacAccumulator {
-    /// Updates summed.
-    pub count: usize,
-    /// Sums of critic loss, actor loss, alpha, entropy, alpha loss.
-    pub sums: [f64; 5],
-}
-
-impl SacAccumulator {
-    /// Adds one update.
-    pub fn add(&mut self, s: &SacStats) {
-        self.count += 1;
-        let v = [
-            s.critic_loss,
-            s.actor_loss,
-            s.alpha,
-            s.entropy,
-            s.alpha_loss,
-        ];
-        for (sum, x) in self.sums.iter_mut().zip(v) {
-            *sum += x;
-        }
-    }
-
-    /// The mean of quantity `i` (None without updates).
-    pub fn mean(&self, i: usize) -> Option<f64> {
-        (self.count > 0).then(|| self.sums[i] / self.count as f64)
-    }
-}
-
-/// The JSON line of one log interval (`steps_per_s`: env steps per second).
-pub fn train_record(step: usize, acc: &SacAccumulator, steps_per_s: f64) -> Value {
-    json!({
-        "kind": "train",
-        "step": step,
-        "critic_loss": acc.mean(0),
-        "actor_loss": acc.mean(1),
-        "alpha": acc.mean(2),
-        "entropy": acc.mean(3),
-        "alpha_loss": acc.mean(4),
-        "steps_per_s": steps_per_s,
-        "updates": acc.count,
-    })
-}
-
-/// Everything that evolves during a SAC run except the replay buffer and the env.
-#[derive(Debug)]
-pub struct SacLearner {
-    /// Hyperparameters.
-    pub config: SacConfig,
-    /// Observation width.
-    pub obs_dim: usize,
-    /// Action width.
-    pub act_dim: usize,
-    /// Networks and temperature.
-    pub nets: SacNets,
-    /// Optimizers.
-    pub opt: SacOptimizers,
-    /// Env steps done.
-    pub step: usize,
-    /// Every random draw of the run (warm-up actions, policy samples, minibatches).
-    pub rng: ChaCha8Rng,
-    /// Where the tensors live.
-    pub device: Device,
-}
-
-impl SacLearner {
-    /// Fresh networks (from `config.seed`), zero Adam state, step 0.
-    pub fn new(
-        config: SacConfig,
-        obs_dim: usize,
-        act_dim: usize,
-        device: Device,
-    ) -> Result<SacLearner, AlgoError> {
-        config.validate()?;
-        let nets = SacNets::new(&config, obs_dim, act_dim, &device)?;
-        let opt = SacOptimizers::new(&nets, &config)?;
-        let rng = super::training_rng(config.seed);
-        Ok(SacLearner {
-            config,
-            obs_dim,
-            act_dim,
-            nets,
-            opt,
-            step: 0,
-            rng,
-            device,
-        })
-    }
-
-    /// The action for env step `self.step`: uniform in [-1, 1] during the warm-up
-    /// (log-probability `−act_dim · ln 2`), else a sample of the current policy.
-    pub fn act(&mut self, obs: &[f64]) -> Result<ActionSample, AlgoError> {
-        if self.step < self.config.warmup {
-            return Ok(ActionSample {
-                action: (0..self.act_dim)
-                    .map(|_| self.rng.random_range(-1.0..=1.0))
-                    .collect(),
-                log_prob: -(self.act_dim as f64) * std::f64::consts::LN_2,
-            });
-        }
-        let x = Tensor::from_vec(f32s(obs).collect(), (1, self.obs_dim), &self.device)?;
-        let (mean, log_std) = self.nets.actor.forward(&x)?;
-        let mean = mean.flatten_all()?.to_vec1::<f32>()?;
-        let log_std = log_std.flatten_all()?.to_vec1::<f32>()?;
-        Ok(sample_tanh_gaussian(&mean, &log_std, &mut self.rng))
-    }
-
-    /// One SAC update on a minibatch of `replay`.
-    pub fn update(&mut self, replay: &ReplayBuffer) -> Result<SacStats, AlgoError> {
-        let batch = super::batch::Batch::sample(
-            &replay.data,
-            self.config.batch_size,
-            &mut self.rng,
-            &self.device,
-        )?;
-        let (nets, opt, config, rng) = (&self.nets, &mut self.opt, &self.config, &mut self.rng);
-        // On a thread of the rayon pool, so that the update's parallel parts and candle's
-        // matmuls split their work there directly (as the offline `Learner::update` does).
-        Ok(rayon::scope(|_| {
-            sac::update(nets, opt, config, &batch, rng)
-        })?)
-    }
-
-    /// Selects the fused CPU kernels (`true`, the default) or candle's plain ops for every
-    /// network, optimizer and Polyak step (`false`); both give identical results.
-    pub fn set_fused_kernels(&mut self, fused: bool) {
-        self.nets.set_fused(fused);
-        self.opt.set_fused(fused);
-    }
-
-    /// The current policy as a plain-Rust [`TanhGaussianPolicy`].
-    pub fn policy(&self) -> Result<TanhGaussianPolicy, AlgoError> {
-        TanhGaussianPolicy::from_actor(
-            &self.nets.actor,
-            self.obs_dim,
-            format!(
-                "sac tanh-gaussian policy, hidden {:?} Relu, trained online on {} ({} env steps)",
-                self.config.hidden, self.config.env, self.step
-            ),
-        )
-    }
-
-    /// Writes a checkpoint (every network, `log_alpha`, the three Adam states, RNG, step,
-    /// the partial log sums) to `path` atomically.
-    pub fn save(&self, acc: &SacAccumulator, path: &Path) -> Result<(), AlgoError> {
-        let tensors = checkpoint::state_tensors(
-            &self.nets.named_vars(),
-            &[
-                ("actor", &self.opt.actor),
-                ("critic", &self.opt.critic),
-                ("alpha", &self.opt.alpha),
-            ],
-        );
-        let mut meta = HashMap::new();
-        meta.insert("reg_version".into(), env!("CARGO_PKG_VERSION").into());
-        meta.insert("env".into(), self.config.env.clone());
-        meta.insert("obs_dim".into(), self.obs_dim.to_string());
-        meta.insert("act_dim".into(), self.act_dim.to_string());
-        meta.insert("algo".into(), sac::ALGO.into());
-        meta.insert("dataset".into(), "online".into());
-        meta.insert("hyperparameters".into(), json(&self.config));
-        meta.insert("step".into(), self.step.to_string());
-        let adam_steps = [
-            self.opt.actor.step,
-            self.opt.critic.step,
-            self.opt.alpha.step,
-        ];
-        meta.insert("adam_steps".into(), json(&adam_steps));
-        meta.insert("rng".into(), json(&self.rng));
-        meta.insert("log_acc".into(), json(acc));
-        checkpoint::write_tensors(path, &tensors, meta)
-    }
-
-    /// Restores a checkpoint written by [`SacLearner::save`].
-    pub fn load(path: &Path, device: &Device) -> Result<(SacLearner, SacAccumulator), AlgoError> {
-        let file = CheckpointFile::open(path)?;
-        let header = file.header()?;
-        let err = |message: String| AlgoError::Checkpoint {
-            path: path.to_path_buf(),
-            message,
-        };
-        if header.algo != sac::ALGO {
-            return Err(err(format!(
-                "written by `reg train` (algo {}), not by `reg sac`",
-                header.algo
-            )));
-        }
-        let config: SacConfig = file.parse("hyperparameters")?;
-        config.validate().map_err(|e| err(e.to_string()))?;
-        let mut learner = SacLearner::new(config, header.obs_dim, header.act_dim, device.clone())?;
-        file.restore(
-            &learner.nets.named_vars(),
-            &[
-                ("actor", &learner.opt.actor),
-                ("critic", &learner.opt.critic),
-                ("alpha", &learner.opt.alpha),
-            ],
-            device,
-        )?;
-        let [a, c, al]: [usize; 3] = file.parse("adam_steps")?;
-        learner.opt.actor.step = a;
-        learner.opt.critic.step = c;
-        learner.opt.alpha.step = al;
-        learner.rng = file.parse("rng")?;
-        learner.step = header.step;
-        let acc = file.parse("log_acc")?;
-        Ok((learner, acc))
-    }
-}
-
 fn run_dir_err(path: &Path, message: String) -> AlgoError {
     AlgoError::RunDir {
         path: path.to_path_buf(),
@@ -319,7 +103,7 @@ fn replay_meta(
     step: usize,
 ) -> Vec<(&'static str, MetaValue)> {
     vec![
-        ("metadata/algorithm", MetaValue::Str(sac::ALGO.into())),
+        ("metadata/algorithm", MetaValue::Str(super::ALGO.into())),
         (
             "metadata/policy",
             MetaValue::Str(format!(
@@ -340,175 +124,6 @@ fn replay_meta(
             MetaValue::Str(env!("CARGO_PKG_VERSION").into()),
         ),
     ]
-}
-
-/// The env side of the loop: the running episode, stepped with given actions and recorded
-/// as replay rows. `reg sac` and the rebuild of a replay from its action record
-/// ([`rebuild_replay`]) both step the env only through it, so that both follow one rule.
-pub struct Episode {
-    env: Box<dyn Env>,
-    obs: Vec<f64>,
-    t: usize,
-    ret: f64,
-    max_steps: usize,
-}
-
-/// An episode that ended with a step: its return and length.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct EpisodeEnd {
-    /// Undiscounted return.
-    pub ret: f64,
-    /// Steps.
-    pub length: usize,
-}
-
-impl Episode {
-    /// `env`, reset with `seed`.
-    pub fn new(env: &str, seed: u64) -> Result<Episode, AlgoError> {
-        let mut env = crate::envs::make(env)?;
-        let obs = env.reset(Some(seed))?;
-        let max_steps = env.max_steps();
-        Ok(Episode {
-            env,
-            obs,
-            t: 0,
-            ret: 0.0,
-            max_steps,
-        })
-    }
-
-    /// Abandons the running episode and starts one reset with `seed`.
-    pub fn restart(&mut self, seed: u64) -> Result<(), AlgoError> {
-        self.begin(Some(seed))
-    }
-
-    /// Starts an episode: reset with `seed`, or from the env's own generator for `None`.
-    fn begin(&mut self, seed: Option<u64>) -> Result<(), AlgoError> {
-        self.obs = self.env.reset(seed)?;
-        self.t = 0;
-        self.ret = 0.0;
-        Ok(())
-    }
-
-    /// An empty replay buffer of `capacity` rows for this env's widths.
-    pub fn empty_replay(&self, capacity: usize) -> ReplayBuffer {
-        let env = self.env.as_ref();
-        let (nq, nv) = (env.qpos().len(), env.qvel().len());
-        ReplayBuffer::new(capacity, env.obs_dim(), env.act_dim(), nq, nv)
-    }
-
-    /// The current observation.
-    pub fn obs(&self) -> &[f64] {
-        &self.obs
-    }
-
-    /// The env (for its dimensions).
-    pub fn env(&self) -> &dyn Env {
-        self.env.as_ref()
-    }
-
-    /// One env step with `action` rounded to f32 (the precision the replay and the action
-    /// record keep, so that both replay exactly); the row goes to `replay` and `record`.
-    /// At an episode's end (a termination or the time limit) the env is reset from its own
-    /// generator and the finished episode is returned.
-    pub fn step(
-        &mut self,
-        action: &[f64],
-        log_prob: f64,
-        replay: &mut ReplayBuffer,
-        record: &mut RecordChunk,
-    ) -> Result<Option<EpisodeEnd>, AlgoError> {
-        let action: Vec<f64> = f32s(action).map(f64::from).collect();
-        let (qpos, qvel) = (self.env.qpos().to_vec(), self.env.qvel().to_vec());
-        let s = self.env.step(&action)?;
-        self.t += 1;
-        self.ret += s.reward;
-        let timeout = self.t == self.max_steps;
-        let terminal = !timeout && s.terminated;
-        let row = ReplayRow {
-            obs: &self.obs,
-            action: &action,
-            reward: s.reward,
-            next_obs: &s.obs,
-            terminal,
-            timeout,
-            qpos: &qpos,
-            qvel: &qvel,
-            log_prob,
-        };
-        replay.push(&row);
-        record.push(&row);
-        if terminal || timeout {
-            let end = EpisodeEnd {
-                ret: self.ret,
-                length: self.t,
-            };
-            self.begin(None)?;
-            return Ok(Some(end));
-        }
-        self.obs = s.obs;
-        Ok(None)
-    }
-}
-
-/// The learning loop's state: learner, replay buffer, running episode and the action
-/// record of the current interval. [`SacLoop::step`] is one iteration of `reg sac`.
-pub struct SacLoop {
-    /// Networks, optimizers, RNG, env-step count.
-    pub learner: SacLearner,
-    /// The replay buffer.
-    pub replay: ReplayBuffer,
-    /// The running episode.
-    pub episode: Episode,
-    /// Actions since the last checkpoint.
-    pub record: RecordChunk,
-}
-
-/// What one loop iteration did.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct LoopStep {
-    /// The episode that this step ended.
-    pub episode_end: Option<EpisodeEnd>,
-    /// The update's statistics (none during the warm-up).
-    pub update: Option<SacStats>,
-}
-
-impl SacLoop {
-    /// A fresh run of `config`: new networks, an empty buffer, the env reset with `seed`.
-    pub fn fresh(config: SacConfig, device: Device) -> Result<SacLoop, AlgoError> {
-        let episode = Episode::new(&config.env, config.seed)?;
-        let (obs_dim, act_dim) = (episode.env().obs_dim(), episode.env().act_dim());
-        let replay = episode.empty_replay(config.replay_size);
-        let learner = SacLearner::new(config, obs_dim, act_dim, device)?;
-        Ok(SacLoop {
-            learner,
-            replay,
-            episode,
-            record: RecordChunk::new(0, true, act_dim),
-        })
-    }
-
-    /// One iteration: an action (uniform during the warm-up, else a policy sample), one env
-    /// step into the buffer and the record, then one update once the warm-up is over.
-    pub fn step(&mut self) -> Result<LoopStep, AlgoError> {
-        let sample = self.learner.act(self.episode.obs())?;
-        let episode_end = self.episode.step(
-            &sample.action,
-            sample.log_prob,
-            &mut self.replay,
-            &mut self.record,
-        )?;
-        self.learner.step += 1;
-        let update = if self.learner.step > self.learner.config.warmup {
-            Some(self.learner.update(&self.replay)?)
-        } else {
-            None
-        };
-        Ok(LoopStep {
-            episode_end,
-            update,
-        })
-    }
 }
 
 /// The replay buffer of the run in `out` up to env step `up_to`, rebuilt by stepping the
@@ -555,8 +170,8 @@ pub fn rebuild_replay_file(out: &Path) -> Result<(PathBuf, usize), AlgoError> {
         return Err(run_dir_err(out, "is not a run directory".into()));
     }
     // Not beside a live run, which writes replay.hdf5 itself.
-    let _lock = run_dir::lock(out)?;
-    let Some(ckpt) = run_dir::latest_checkpoint(out)? else {
+    let _lock = lock(out)?;
+    let Some(ckpt) = RunDir::new(out).latest_checkpoint()? else {
         return Err(run_dir_err(
             out,
             "holds no checkpoint of a reg sac run".into(),
@@ -582,14 +197,15 @@ pub fn rebuild_replay_file(out: &Path) -> Result<(PathBuf, usize), AlgoError> {
 pub fn run(config: SacConfig, opts: &SacOptions) -> Result<SacSummary, AlgoError> {
     config.validate()?;
     let out = &opts.out;
+    let run = RunDir::new(out);
     let replay_path = out.join(REPLAY_FILE);
     let device = Device::Cpu;
 
-    let (start, _lock) = run_dir::start(out, opts.resume)?;
+    let (start, _lock) = run.start(opts.resume)?;
     let (mut lp, mut acc, resumed_from) = match start {
         Some(path) => {
             let (learner, acc) = SacLearner::load(&path, &device)?;
-            if config.steps > learner.step && path.ends_with("final.safetensors") {
+            if config.steps > learner.step && path == run.final_checkpoint() {
                 // --steps raised past a finished run: its final checkpoint is no longer the
                 // end, and left behind it would outrank the newer ckpt_<step> on the next
                 // resume.
@@ -652,10 +268,10 @@ pub fn run(config: SacConfig, opts: &SacOptions) -> Result<SacSummary, AlgoError
                 })?
             };
             record::discard_from(out, from)?;
-            run_dir::truncate_log(out, from)?;
+            run.truncate_log(from)?;
             // Probes of checkpoints past the resume point described checkpoints this run
             // writes anew.
-            run_dir::truncate_jsonl(&out.join(run_dir::PROBES_FILE), from)?;
+            truncate_jsonl(&run.probes(), from)?;
             let mut learner = learner;
             // Only `steps` may differ from the checkpoint's config.
             learner.config = config.clone();
@@ -669,15 +285,15 @@ pub fn run(config: SacConfig, opts: &SacOptions) -> Result<SacSummary, AlgoError
         }
         None => {
             record::discard_from(out, 0)?;
-            run_dir::truncate_jsonl(&out.join(run_dir::PROBES_FILE), 0)?;
+            truncate_jsonl(&run.probes(), 0)?;
             let lp = SacLoop::fresh(config.clone(), device.clone())?;
             (lp, SacAccumulator::default(), None)
         }
     };
     let max_steps = lp.episode.env().max_steps();
-    run_dir::write_config(out, &config)?;
+    run.write_config(&config)?;
     let mut log = JsonlLog::open(out)?;
-    let bar = run_dir::progress_bar(opts.progress, config.steps, lp.learner.step);
+    let bar = progress_bar(opts.progress, config.steps, lp.learner.step);
 
     let eval_opts = EvalOptions {
         episodes: config.eval_episodes,
@@ -692,7 +308,7 @@ pub fn run(config: SacConfig, opts: &SacOptions) -> Result<SacSummary, AlgoError
             .write_hdf5(path, &replay_meta(&config, max_steps, step))
             .map_err(data_err(path))
     };
-    let final_checkpoint = out.join("final.safetensors");
+    let final_checkpoint = run.final_checkpoint();
     if resumed_from == Some(config.steps) && final_checkpoint.is_file() {
         // Nothing left to train.
         bar.finish_and_clear();
@@ -766,7 +382,7 @@ pub fn run(config: SacConfig, opts: &SacOptions) -> Result<SacSummary, AlgoError
             lp.record = lp.record.next();
             save_replay(&lp.replay, &replay_path, step)?;
             if checkpoint_due {
-                lp.learner.save(&acc, &checkpoint_path(out, step))?;
+                lp.learner.save(&acc, &run.checkpoint(step))?;
             }
         }
         if eval_due || checkpoint_due {

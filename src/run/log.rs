@@ -1,15 +1,76 @@
-//! Reading a run's `log.jsonl` (written by `reg train` and `reg sac`), one JSON object per
-//! line:
+//! A run's `log.jsonl` (written by `reg train` and `reg sac`), one JSON object per line:
 //! - `{"kind":"train","step",...}`: the averages of a log interval (losses, OPG diagnostics,
 //!   learning rates, speed);
-//! - `{"kind":"eval","step","score_mean","return_mean",...,"scores":[...]}`: an evaluation.
+//! - `{"kind":"eval","step","score_mean","return_mean",...,"scores":[...]}`: an evaluation;
+//! - `{"kind":"episode",...}`: a finished training episode (`reg sac`).
 //!
-//! Lines of other kinds and keys not read here are ignored; numbers may be `null` (how the
+//! [`JsonlLog`] writes it, [`truncate_jsonl`] cuts it back on `--resume`, and [`parse`] reads
+//! it: lines of other kinds and keys not read here are ignored; numbers may be `null` (how the
 //! log writes NaN) or missing. The figures, `reg sweep`'s summaries and `reg make-dataset`'s
 //! choice of checkpoint all read logs through [`parse`].
 
+use super::{io_err, write_atomic, RunError, LOG_FILE};
 use serde_json::Value;
+use std::fs::File;
+use std::io::Write;
 use std::path::{Path, PathBuf};
+
+/// `out/log.jsonl` opened for appending, one JSON object per line.
+pub struct JsonlLog {
+    file: File,
+    path: PathBuf,
+}
+
+impl JsonlLog {
+    /// Opens (or creates) `out/log.jsonl` for appending.
+    pub fn open(out: &Path) -> Result<JsonlLog, RunError> {
+        let path = out.join(LOG_FILE);
+        let file = std::fs::OpenOptions::new()
+            .create(true)
+            .append(true)
+            .open(&path)
+            .map_err(io_err(&path))?;
+        Ok(JsonlLog { file, path })
+    }
+
+    /// Appends `v` as one line, in one write (a reader beside the run never sees half of it),
+    /// with the wall-clock time it was written as `unix_time` (seconds since 1970, UTC), so
+    /// that a run's progress can be put on a clock; like `steps_per_s`, it is the one field
+    /// two identical runs do not share.
+    pub fn write(&mut self, v: &Value) -> Result<(), RunError> {
+        let mut v = v.clone();
+        if let Value::Object(fields) = &mut v {
+            let now = std::time::SystemTime::now()
+                .duration_since(std::time::UNIX_EPOCH)
+                .map_or(0.0, |d| (d.as_millis() as f64) / 1000.0);
+            fields.insert("unix_time".into(), now.into());
+        }
+        self.file
+            .write_all(format!("{v}\n").as_bytes())
+            .map_err(io_err(&self.path))
+    }
+}
+
+/// Keeps the lines of the JSONL file `log` whose `"step"` is at most `step` (a missing file
+/// is fine): what a run resumed from `step` will redo is forgotten.
+pub fn truncate_jsonl(log: &Path, step: usize) -> Result<(), RunError> {
+    let text = match std::fs::read_to_string(log) {
+        Ok(t) => t,
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound => return Ok(()),
+        Err(e) => return Err(io_err(log)(e)),
+    };
+    let mut kept = String::new();
+    for line in text.lines() {
+        let line_step = serde_json::from_str::<Value>(line)
+            .ok()
+            .and_then(|v| v.get("step").and_then(Value::as_u64));
+        if matches!(line_step, Some(s) if s as usize <= step) {
+            kept.push_str(line);
+            kept.push('\n');
+        }
+    }
+    write_atomic(log, kept.as_bytes())
+}
 
 /// One `"kind":"train"` line.
 #[derive(Debug, Clone, PartialEq)]
@@ -230,6 +291,36 @@ impl Fields<'_> {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn truncate_jsonl_keeps_the_lines_up_to_the_step() {
+        use serde_json::json;
+        let dir = tempfile::tempdir().unwrap();
+        let lines = [
+            json!({"kind": "train", "step": 10}),
+            json!({"kind": "eval", "step": 20}),
+            json!({"kind": "train", "step": 30}),
+        ];
+        let mut log = JsonlLog::open(dir.path()).unwrap();
+        for l in &lines {
+            log.write(l).unwrap();
+        }
+        drop(log);
+        let path = dir.path().join(LOG_FILE);
+        truncate_jsonl(&path, 20).unwrap();
+        let text = std::fs::read_to_string(&path).unwrap();
+        // Each line as written, with the wall-clock time the log adds.
+        let kept: Vec<Value> = text
+            .lines()
+            .map(|l| {
+                let mut v: Value = serde_json::from_str(l).unwrap();
+                assert!(v["unix_time"].as_f64().unwrap() > 1.7e9, "{l}");
+                v.as_object_mut().unwrap().remove("unix_time");
+                v
+            })
+            .collect();
+        assert_eq!(kept, lines[..2]);
+    }
 
     #[test]
     fn reads_train_and_eval_lines_and_the_mean_speed() {

@@ -33,7 +33,7 @@ pub struct ReplayRow<'a> {
 }
 
 /// A ring buffer of transitions with D4RL's per-row extras. The learning columns are a
-/// [`Transitions`] (so [`super::batch::Batch::gather`] samples it directly; `dones` is the
+/// [`Transitions`] (so [`crate::algo::batch::Batch::gather`] samples it directly; `dones` is the
 /// `terminals` flag); rows are stored in slots `0..capacity`, the oldest overwritten first.
 #[derive(Debug, Clone)]
 pub struct ReplayBuffer {

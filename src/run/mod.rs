@@ -1,0 +1,337 @@
+//! A run directory, as `reg train` and `reg sac` write it and everything else reads it: the
+//! names of its files ([`RunDir`]), its lock ([`lock`]), starting and resuming in it, its
+//! JSONL log ([`log`]: written by [`log::JsonlLog`], read by [`log::read`]) and the loops'
+//! progress readout ([`progress`]). Nothing here knows an algorithm.
+//!
+//! ```text
+//! <out>/config.json              every setting of the run
+//! <out>/log.jsonl                one JSON object per line: train intervals, evals, episodes
+//! <out>/ckpt_<step>.safetensors  checkpoints; final.safetensors at the end
+//! <out>/.lock                    held by the process that runs in it (its PID inside)
+//! <out>/probes.jsonl             reg sac runs: make-dataset's probe cache
+//! <out>/summary.json, train.log  reg sweep's runs: the summary and the captured output
+//! ```
+
+pub mod lock;
+pub mod log;
+pub mod progress;
+
+pub use lock::RunLock;
+
+use serde::Serialize;
+use serde_json::Value;
+use std::path::{Path, PathBuf};
+
+/// A run directory that cannot be used as asked, or a file in it that cannot be accessed.
+#[derive(Debug, thiserror::Error)]
+pub enum RunError {
+    /// A file could not be read or written (the OS error is the `source`).
+    #[error("cannot access {path}")]
+    Io {
+        /// The file.
+        path: PathBuf,
+        /// What went wrong.
+        source: std::io::Error,
+    },
+    /// The directory is not in the expected state.
+    #[error("{path}: {message}")]
+    State {
+        /// The directory.
+        path: PathBuf,
+        /// What is wrong, and what to do.
+        message: String,
+    },
+}
+
+pub(crate) fn io_err(path: &Path) -> impl FnOnce(std::io::Error) -> RunError + '_ {
+    move |source| RunError::Io {
+        path: path.to_path_buf(),
+        source,
+    }
+}
+
+/// Name of the JSONL log in a run directory.
+pub const LOG_FILE: &str = "log.jsonl";
+/// Name of the settings file.
+pub const CONFIG_FILE: &str = "config.json";
+/// Name of the checkpoint written at the end of a run.
+pub const FINAL_CHECKPOINT: &str = "final.safetensors";
+/// The probe cache of a SAC run directory (`reg make-dataset` writes it; a fresh start or a
+/// resume from an earlier step truncates it): one JSON line per probed checkpoint.
+pub const PROBES_FILE: &str = "probes.jsonl";
+/// `reg sweep`'s summary of a finished run.
+pub const SUMMARY_FILE: &str = "summary.json";
+/// `reg sweep`'s capture of a run's stdout and stderr.
+pub const OUTPUT_FILE: &str = "train.log";
+
+/// The files of one run directory, by what they are.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct RunDir {
+    path: PathBuf,
+}
+
+impl RunDir {
+    /// The run directory at `path` (nothing is read or created).
+    pub fn new(path: impl Into<PathBuf>) -> RunDir {
+        RunDir { path: path.into() }
+    }
+
+    /// The directory itself.
+    pub fn path(&self) -> &Path {
+        &self.path
+    }
+
+    /// `config.json`.
+    pub fn config(&self) -> PathBuf {
+        self.path.join(CONFIG_FILE)
+    }
+
+    /// `log.jsonl`.
+    pub fn log(&self) -> PathBuf {
+        self.path.join(LOG_FILE)
+    }
+
+    /// `probes.jsonl`.
+    pub fn probes(&self) -> PathBuf {
+        self.path.join(PROBES_FILE)
+    }
+
+    /// `summary.json`.
+    pub fn summary(&self) -> PathBuf {
+        self.path.join(SUMMARY_FILE)
+    }
+
+    /// `train.log`.
+    pub fn output(&self) -> PathBuf {
+        self.path.join(OUTPUT_FILE)
+    }
+
+    /// `final.safetensors`.
+    pub fn final_checkpoint(&self) -> PathBuf {
+        self.path.join(FINAL_CHECKPOINT)
+    }
+
+    /// The checkpoint written after `step` updates (env steps for `reg sac`).
+    pub fn checkpoint(&self, step: usize) -> PathBuf {
+        self.path.join(format!("ckpt_{step}.safetensors"))
+    }
+
+    /// The newest checkpoint (`final.safetensors` first, else the highest
+    /// `ckpt_<step>.safetensors`), if any.
+    pub fn latest_checkpoint(&self) -> Result<Option<PathBuf>, RunError> {
+        let fin = self.final_checkpoint();
+        if fin.is_file() {
+            return Ok(Some(fin));
+        }
+        let entries = match std::fs::read_dir(&self.path) {
+            Ok(e) => e,
+            Err(e) if e.kind() == std::io::ErrorKind::NotFound => return Ok(None),
+            Err(source) => {
+                return Err(RunError::Io {
+                    path: self.path.clone(),
+                    source,
+                })
+            }
+        };
+        let mut best: Option<(usize, PathBuf)> = None;
+        for entry in entries.flatten() {
+            let name = entry.file_name().to_string_lossy().into_owned();
+            if let Some(step) = checkpoint_step(&name) {
+                if best.as_ref().is_none_or(|(b, _)| step > *b) {
+                    best = Some((step, entry.path()));
+                }
+            }
+        }
+        Ok(best.map(|(_, p)| p))
+    }
+
+    /// Creates the directory, takes its lock (held until the returned guard drops), removes
+    /// temporary files an interrupted run left, and says where a run in it starts:
+    /// `Some(checkpoint)` to resume from (only with `resume`), `None` for a fresh run (a stale
+    /// `log.jsonl` is then removed). A fresh run refuses a directory that already holds a
+    /// checkpoint or a log.
+    pub fn start(&self, resume: bool) -> Result<(Option<PathBuf>, RunLock), RunError> {
+        let out = &self.path;
+        if out.exists() && !out.is_dir() {
+            return Err(RunError::State {
+                path: out.to_path_buf(),
+                message: "is a file, not a run directory: --out names a directory (it is created)"
+                    .into(),
+            });
+        }
+        std::fs::create_dir_all(out).map_err(io_err(out))?;
+        let lock = lock::lock(out)?;
+        self.remove_stale_temporaries()?;
+        Ok((self.start_point(resume)?, lock))
+    }
+
+    fn start_point(&self, resume: bool) -> Result<Option<PathBuf>, RunError> {
+        let log_path = self.log();
+        match self.latest_checkpoint()? {
+            Some(path) if resume => Ok(Some(path)),
+            Some(path) => Err(RunError::State {
+                path: self.path.clone(),
+                message: format!(
+                    "already holds a run ({}); pass --resume to continue it or choose another --out",
+                    path.display()
+                ),
+            }),
+            None => {
+                if !resume && log_path.exists() {
+                    return Err(RunError::State {
+                        path: self.path.clone(),
+                        message: "already holds a log.jsonl but no checkpoint (a run that stopped before its first one): pass --resume to start it over in place, or choose another --out".into(),
+                    });
+                }
+                std::fs::remove_file(&log_path).ok();
+                Ok(None)
+            }
+        }
+    }
+
+    /// Removes the temporary files an interrupted write left in the directory and its
+    /// `record/`: `.<name>.tmp` (checkpoints, logs, record chunks) and `<name>.partial` (HDF5
+    /// files).
+    fn remove_stale_temporaries(&self) -> Result<(), RunError> {
+        for dir in [self.path.clone(), self.path.join(RECORD_DIR)] {
+            let Ok(entries) = std::fs::read_dir(&dir) else {
+                continue;
+            };
+            for entry in entries.flatten() {
+                let name = entry.file_name().to_string_lossy().into_owned();
+                if (name.starts_with('.') && name.ends_with(".tmp")) || name.ends_with(".partial") {
+                    std::fs::remove_file(entry.path()).map_err(io_err(&entry.path()))?;
+                }
+            }
+        }
+        Ok(())
+    }
+
+    /// Keeps the lines of `log.jsonl` of steps `<= step` (a resumed run rewrites what
+    /// follows).
+    pub fn truncate_log(&self, step: usize) -> Result<(), RunError> {
+        log::truncate_jsonl(&self.log(), step)
+    }
+
+    /// Writes `config` as pretty JSON to `config.json` atomically.
+    pub fn write_config<T: Serialize>(&self, config: &T) -> Result<(), RunError> {
+        let path = self.config();
+        let json = serde_json::to_string_pretty(config).map_err(|e| RunError::State {
+            path: path.clone(),
+            message: e.to_string(),
+        })?;
+        write_atomic(&path, json.as_bytes())
+    }
+}
+
+/// The folder of a SAC run's action record (its replay buffer rebuilds from it).
+pub const RECORD_DIR: &str = "record";
+
+/// The step of a checkpoint file name `ckpt_<step>.safetensors`.
+pub fn checkpoint_step(file_name: &str) -> Option<usize> {
+    file_name
+        .strip_prefix("ckpt_")
+        .and_then(|s| s.strip_suffix(".safetensors"))
+        .and_then(|s| s.parse::<usize>().ok())
+}
+
+/// The `config.json` keys in which `a` and `b` differ, except those in `ignore`.
+pub fn config_diff<T: Serialize>(a: &T, b: &T, ignore: &[&str]) -> Vec<String> {
+    let (Ok(Value::Object(a)), Ok(Value::Object(b))) =
+        (serde_json::to_value(a), serde_json::to_value(b))
+    else {
+        return vec!["<unserializable>".into()];
+    };
+    a.iter()
+        .filter(|(k, v)| !ignore.contains(&k.as_str()) && b.get(*k) != Some(v))
+        .map(|(k, v)| {
+            format!(
+                "{k} (checkpoint {v}, now {})",
+                b.get(k).unwrap_or(&Value::Null)
+            )
+        })
+        .collect()
+}
+
+/// Writes `bytes` to `path` through a temporary sibling file and a rename, so that a reader
+/// (or a crash) never sees half a file.
+pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<(), RunError> {
+    use std::io::Write;
+    let name = path
+        .file_name()
+        .map(|n| n.to_string_lossy().into_owned())
+        .unwrap_or_default();
+    let tmp = path.with_file_name(format!(".{name}.tmp"));
+    let written = (|| {
+        let mut f = std::fs::File::create(&tmp).map_err(io_err(&tmp))?;
+        f.write_all(bytes).map_err(io_err(&tmp))?;
+        f.sync_all().map_err(io_err(&tmp))?;
+        drop(f);
+        std::fs::rename(&tmp, path).map_err(io_err(path))
+    })();
+    if written.is_err() {
+        // A full disk must not stay full of our half-written file.
+        let _ = std::fs::remove_file(&tmp);
+    }
+    written
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use serde_json::json;
+
+    #[test]
+    fn a_fresh_run_refuses_a_run_dir_and_resume_finds_the_newest_checkpoint() {
+        let dir = tempfile::tempdir().unwrap();
+        let run = RunDir::new(dir.path().join("run"));
+        assert_eq!(run.start(false).unwrap().0, None);
+        std::fs::write(run.log(), "{}\n").unwrap();
+        let err = run.start(false).unwrap_err().to_string();
+        assert!(err.contains("already holds a log.jsonl"), "{err}");
+        // --resume without a checkpoint starts afresh and drops the stale log.
+        assert_eq!(run.start(true).unwrap().0, None);
+        assert!(!run.log().exists());
+        for step in [5, 20, 10] {
+            std::fs::write(run.checkpoint(step), b"").unwrap();
+        }
+        assert_eq!(run.start(true).unwrap().0, Some(run.checkpoint(20)));
+        let err = run.start(false).unwrap_err().to_string();
+        assert!(err.contains("already holds a run"), "{err}");
+        // While one holder keeps the lock, nobody else starts in the directory.
+        let held = lock::lock(run.path()).unwrap();
+        let err = run.start(true).unwrap_err().to_string();
+        assert!(
+            err.contains(&format!("PID {}", std::process::id())),
+            "{err}"
+        );
+        drop(held);
+        assert!(run.start(true).is_ok());
+        // final.safetensors outranks every ckpt_<step>.
+        std::fs::write(run.final_checkpoint(), b"").unwrap();
+        assert_eq!(
+            run.latest_checkpoint().unwrap(),
+            Some(run.final_checkpoint())
+        );
+    }
+
+    #[test]
+    fn checkpoint_steps_are_read_from_their_names_only() {
+        assert_eq!(checkpoint_step("ckpt_120.safetensors"), Some(120));
+        assert_eq!(checkpoint_step("ckpt_.safetensors"), None);
+        assert_eq!(checkpoint_step("ckpt_12.safetensors.tmp"), None);
+        assert_eq!(checkpoint_step(FINAL_CHECKPOINT), None);
+    }
+
+    #[test]
+    fn config_diff_names_the_changed_keys_except_the_ignored_ones() {
+        let a = json!({"seed": 0, "steps": 100, "lr": 0.1});
+        let b = json!({"seed": 1, "steps": 200, "lr": 0.1});
+        assert_eq!(
+            config_diff(&a, &b, &["steps"]),
+            vec!["seed (checkpoint 0, now 1)".to_string()]
+        );
+        assert_eq!(config_diff(&a, &b, &[]).len(), 2);
+        assert!(config_diff(&a, &a, &[]).is_empty());
+    }
+}
