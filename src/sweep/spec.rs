@@ -3,7 +3,7 @@
 
 use super::{io_err, SweepError};
 use crate::algo::config::{dataset_name, preset};
-use crate::algo::{Algo, PgBaseline};
+use crate::algo::{Algo, PgBaseline, TrainConfig};
 use crate::run::RunDir;
 use serde::{Deserialize, Serialize};
 use std::collections::HashSet;
@@ -155,19 +155,25 @@ impl Overrides {
         out
     }
 
-    /// Range checks that `reg train` would otherwise fail on at run time.
-    fn check(&self, key: &str) -> Result<(), String> {
-        for (name, v) in [("alpha", self.alpha), ("lambda", self.lambda)] {
-            if matches!(v, Some(x) if !(x.is_finite() && x >= 0.0)) {
-                return Err(format!("{key}.{name}: expected a finite number >= 0"));
-            }
+    /// Every override applied, by its config.json key, to `algo`'s defaults and judged by
+    /// [`TrainConfig::validate`]: the one place where `reg train`, `--set` and a sweep spec
+    /// have their values checked (`key` names the entry in errors). `env` is checked by name.
+    fn validate(&self, algo: Algo, key: &str) -> Result<(), String> {
+        let mut table = toml::Table::from(self.clone());
+        if let Some(batch) = table.remove("batch") {
+            table.insert("batch_size".into(), batch);
         }
-        for (name, v) in [("batch", self.batch), ("log_every", self.log_every)] {
-            if v == Some(0) {
-                return Err(format!("{key}.{name}: expected an integer >= 1"));
-            }
+        if let Some(env) = table.remove("env") {
+            let name = env.as_str().unwrap_or_default();
+            crate::envs::registry::resolve(name).map_err(|e| format!("{key}.env: {e}"))?;
         }
-        Ok(())
+        let mut overrides = crate::algo::overrides::Overrides::new();
+        overrides.extend_table(&table, key)?;
+        let config = TrainConfig::defaults(algo, "hopper", "hopper-medium-v2");
+        overrides
+            .apply(&config)?
+            .validate()
+            .map_err(|e| format!("{key}: {e}"))
     }
 }
 
@@ -302,13 +308,7 @@ impl Spec {
                 return Err(err(format!("{key}.label: {:?} appears twice", a.label)));
             }
             a.overrides
-                .check(&format!("{key}.overrides"))
-                .map_err(err)?;
-            // Any other key must be one of config.json's, of its type (as reg train reads it).
-            let config = crate::algo::TrainConfig::defaults(a.algo, "hopper", "hopper-medium-v2");
-            a.overrides
-                .config_overrides(&format!("{key}.overrides"))
-                .and_then(|o| o.apply(&config))
+                .validate(a.algo, &format!("{key}.overrides"))
                 .map_err(err)?;
             let explicit = a.overrides.alpha.is_some() && a.overrides.lambda.is_some();
             if a.algo == Algo::Reg && !explicit {

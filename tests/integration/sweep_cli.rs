@@ -613,7 +613,7 @@ fn bad_specs_fail_naming_the_file_and_the_key() {
                 &[0],
                 "[[algos]]\nlabel = \"reg\"\nalgo = \"reg\"\noverrides = { alpha = -1, lambda = 0 }\n",
             ),
-            vec!["algos[0].overrides.alpha", ">= 0"],
+            vec!["algos[0].overrides", "alpha must be a finite number >= 0"],
         ),
         (
             "bad type",
