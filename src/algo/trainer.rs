@@ -9,11 +9,11 @@ use super::checkpoint::{self, load_checkpoint};
 use super::{AlgoError, Learner, StatsAccumulator, TrainConfig};
 use crate::data::Transitions;
 use crate::eval::{self, EvalOptions, EvalReport};
-use crate::run::log::JsonlLog;
+use crate::run::log::{EvalRecord, JsonlLog, TrainRecord};
 use crate::run::progress::{fmt_mean, progress_bar, Interval};
 use crate::run::{config_diff, RunDir};
 use candle_core::Device;
-use serde_json::{json, Value};
+
 use sha2::{Digest, Sha256};
 use std::path::PathBuf;
 
@@ -62,46 +62,49 @@ pub fn transitions_sha256(data: &Transitions) -> String {
     h.finalize().iter().map(|b| format!("{b:02x}")).collect()
 }
 
-/// The JSON line of one log interval.
+/// The log line of one interval (`steps_per_s`: updates per second).
 pub fn train_record(
     step: usize,
     acc: &StatsAccumulator,
     last: &super::StepStats,
     steps_per_s: f64,
-) -> Value {
-    json!({
-        "kind": "train",
-        "step": step,
-        "value_loss": acc.mean(0),
-        "policy_loss": acc.mean(1),
-        "critic_loss": acc.mean(2),
-        "pg_loss": acc.mean(3),
-        "g_wbc_norm": acc.mean(4),
-        "g_pg_norm": acc.mean(5),
-        "cos_wbc_pg": acc.mean(6),
-        "pos_weight_frac": acc.mean(7),
-        "lr_policy": last.lr_policy,
-        "lr_value": last.lr_value,
-        "lr_critic": last.lr_critic,
-        "steps_per_s": steps_per_s,
-        "interval_steps": acc.count,
-    })
+) -> TrainRecord {
+    TrainRecord {
+        step: step as u64,
+        interval_steps: Some(acc.count as u64),
+        value_loss: acc.mean(0),
+        policy_loss: acc.mean(1),
+        critic_loss: acc.mean(2),
+        pg_loss: acc.mean(3),
+        g_wbc_norm: acc.mean(4),
+        g_pg_norm: acc.mean(5),
+        cos_wbc_pg: acc.mean(6),
+        pos_weight_frac: acc.mean(7),
+        lr_policy: Some(last.lr_policy),
+        lr_value: Some(last.lr_value),
+        lr_critic: Some(last.lr_critic),
+        steps_per_s: Some(steps_per_s),
+    }
 }
 
-/// The JSON line of one evaluation.
-pub fn eval_record(step: usize, r: &EvalReport) -> Value {
-    json!({
-        "kind": "eval",
-        "step": step,
-        "score_mean": r.score_mean,
-        "score_std": r.score_std,
-        "return_mean": r.return_mean,
-        "return_std": r.return_std,
-        "episodes": r.episodes.len(),
-        "scores": r.episodes.iter().map(|e| e.score).collect::<Vec<_>>(),
-        "returns": r.episodes.iter().map(|e| e.ret).collect::<Vec<_>>(),
-        "lengths": r.episodes.iter().map(|e| e.length).collect::<Vec<_>>(),
-    })
+/// The log line of one evaluation.
+pub fn eval_record(step: usize, r: &EvalReport) -> EvalRecord {
+    EvalRecord {
+        line: 0,
+        step: step as u64,
+        score_mean: r.score_mean,
+        score_std: r.score_std,
+        return_mean: Some(r.return_mean),
+        return_std: Some(r.return_std),
+        episodes: Some(r.episodes.len() as u64),
+        scores: r
+            .episodes
+            .iter()
+            .map(|e| e.score.unwrap_or(f64::NAN))
+            .collect(),
+        returns: r.episodes.iter().map(|e| e.ret).collect(),
+        lengths: r.episodes.iter().map(|e| e.length as u64).collect(),
+    }
 }
 
 /// Trains `config.algo` on `data` (already preprocessed) into `opts.out`.
@@ -215,7 +218,7 @@ pub fn train_on(
         bar.inc(1);
         let step = learner.step;
         if step % config.log_every == 0 || step == steps {
-            log.write(&train_record(step, &acc, &stats, interval.rate()))?;
+            log.record(&train_record(step, &acc, &stats, interval.rate()))?;
             bar.set_message(format!(
                 "V {} π {} Q {}{}",
                 fmt_mean(acc.mean(0)),
@@ -229,7 +232,7 @@ pub fn train_on(
         let eval_due = (config.eval_every > 0 && step % config.eval_every == 0) || step == steps;
         if eval_due && config.eval_episodes > 0 {
             let report = evaluate(&learner)?;
-            log.write(&eval_record(step, &report))?;
+            log.record(&eval_record(step, &report))?;
             last_eval_msg = match report.score_mean {
                 Some(s) => format!(" | score {s:.1}"),
                 None => format!(" | return {:.1}", report.return_mean),

@@ -10,6 +10,7 @@
 //! choice of checkpoint all read logs through [`parse`].
 
 use super::{io_err, write_atomic, RunError, LOG_FILE};
+use serde::Serialize;
 use serde_json::Value;
 use std::fs::File;
 use std::io::Write;
@@ -38,6 +39,20 @@ impl JsonlLog {
     /// that a run's progress can be put on a clock; like `steps_per_s`, it is the one field
     /// two identical runs do not share.
     pub fn write(&mut self, v: &Value) -> Result<(), RunError> {
+        self.write_value(v)
+    }
+
+    /// Appends a typed line ([`TrainRecord`], [`EvalRecord`], ...) as [`JsonlLog::write`]
+    /// does: its keys sorted, NaN written as `null`.
+    pub fn record<T: Serialize>(&mut self, line: &T) -> Result<(), RunError> {
+        let v = serde_json::to_value(line).map_err(|e| RunError::State {
+            path: self.path.clone(),
+            message: format!("a log line: {e}"),
+        })?;
+        self.write_value(&v)
+    }
+
+    fn write_value(&mut self, v: &Value) -> Result<(), RunError> {
         let mut v = v.clone();
         if let Value::Object(fields) = &mut v {
             let now = std::time::SystemTime::now()
@@ -72,19 +87,24 @@ pub fn truncate_jsonl(log: &Path, step: usize) -> Result<(), RunError> {
     write_atomic(log, kept.as_bytes())
 }
 
-/// One `"kind":"train"` line.
-#[derive(Debug, Clone, PartialEq)]
+/// One `"kind":"train"` line of `reg train` (the trainer writes it, the figures and
+/// summaries read it; `reg sac`'s train lines have SAC's own keys and read as this with the
+/// keys it lacks as `None`).
+#[derive(Debug, Clone, PartialEq, Serialize)]
+#[serde(tag = "kind", rename = "train")]
 pub struct TrainRecord {
     /// Gradient step.
     pub step: u64,
     /// Steps averaged into this line.
-    pub interval_steps: Option<f64>,
+    pub interval_steps: Option<u64>,
     /// Value loss.
     pub value_loss: Option<f64>,
     /// Policy loss.
     pub policy_loss: Option<f64>,
     /// Critic loss.
     pub critic_loss: Option<f64>,
+    /// REG's policy-gradient loss (with λ > 0).
+    pub pg_loss: Option<f64>,
     /// ‖g_wbc‖ (REG).
     pub g_wbc_norm: Option<f64>,
     /// ‖g_pg‖ (REG).
@@ -103,10 +123,13 @@ pub struct TrainRecord {
     pub steps_per_s: Option<f64>,
 }
 
-/// One `"kind":"eval"` line.
-#[derive(Debug, Clone, PartialEq)]
+/// One `"kind":"eval"` line (both loops write it; the figures, summaries and
+/// `reg make-dataset`'s checkpoint choice read it).
+#[derive(Debug, Clone, PartialEq, Serialize)]
+#[serde(tag = "kind", rename = "eval")]
 pub struct EvalRecord {
-    /// 1-based line of the log it was read from.
+    /// 1-based line of the log it was read from (0 for a record being written).
+    #[serde(skip)]
     pub line: usize,
     /// Step at which the policy was evaluated (gradient steps, or env steps for `reg sac`).
     pub step: u64,
@@ -121,8 +144,25 @@ pub struct EvalRecord {
     pub return_std: Option<f64>,
     /// Number of episodes.
     pub episodes: Option<u64>,
-    /// Per-episode normalized scores.
+    /// Per-episode normalized scores (NaN, written `null`, where the env has none).
     pub scores: Vec<f64>,
+    /// Per-episode returns.
+    pub returns: Vec<f64>,
+    /// Per-episode lengths.
+    pub lengths: Vec<u64>,
+}
+
+/// One `"kind":"episode"` line: a training episode of `reg sac` that ended at `step`.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+#[serde(tag = "kind", rename = "episode")]
+pub struct EpisodeRecord {
+    /// The env step it ended at.
+    pub step: u64,
+    /// Its undiscounted return.
+    #[serde(rename = "return")]
+    pub ret: f64,
+    /// Its length.
+    pub length: u64,
 }
 
 /// The train and eval lines of a log, in file order.
@@ -142,6 +182,7 @@ impl RunLog {
         for t in &self.train {
             if let (Some(n), Some(rate)) = (t.interval_steps, t.steps_per_s) {
                 if rate > 0.0 {
+                    let n = n as f64;
                     steps += n;
                     seconds += n / rate;
                 }
@@ -215,10 +256,11 @@ pub fn parse(path: &Path, text: &str) -> Result<RunLog, LogError> {
         match kind.as_str() {
             "train" => log.train.push(TrainRecord {
                 step: fields.step().map_err(err)?,
-                interval_steps: fields.opt("interval_steps").map_err(err)?,
+                interval_steps: fields.opt("interval_steps").map_err(err)?.map(|v| v as u64),
                 value_loss: fields.opt("value_loss").map_err(err)?,
                 policy_loss: fields.opt("policy_loss").map_err(err)?,
                 critic_loss: fields.opt("critic_loss").map_err(err)?,
+                pg_loss: fields.opt("pg_loss").map_err(err)?,
                 g_wbc_norm: fields.opt("g_wbc_norm").map_err(err)?,
                 g_pg_norm: fields.opt("g_pg_norm").map_err(err)?,
                 cos_wbc_pg: fields.opt("cos_wbc_pg").map_err(err)?,
@@ -236,7 +278,14 @@ pub fn parse(path: &Path, text: &str) -> Result<RunLog, LogError> {
                 return_mean: fields.opt("return_mean").map_err(err)?,
                 return_std: fields.opt("return_std").map_err(err)?,
                 episodes: fields.opt("episodes").map_err(err)?.map(|v| v as u64),
-                scores: fields.scores().map_err(err)?,
+                scores: fields.numbers("scores").map_err(err)?,
+                returns: fields.numbers("returns").map_err(err)?,
+                lengths: fields
+                    .numbers("lengths")
+                    .map_err(err)?
+                    .into_iter()
+                    .map(|v| v as u64)
+                    .collect(),
             }),
             _ => {} // other kinds (e.g. a future "info" line)
         }
@@ -268,21 +317,22 @@ impl Fields<'_> {
         }
     }
 
-    fn scores(&self) -> Result<Vec<f64>, String> {
-        match self.obj.get("scores") {
+    /// An array of numbers (`null` entries read as NaN), empty when the key is missing.
+    fn numbers(&self, key: &str) -> Result<Vec<f64>, String> {
+        match self.obj.get(key) {
             None | Some(Value::Null) => Ok(Vec::new()),
             Some(Value::Array(a)) => a
                 .iter()
                 .map(|v| match v {
                     Value::Number(n) => n
                         .as_f64()
-                        .ok_or_else(|| format!("key `scores`: bad number {n}")),
+                        .ok_or_else(|| format!("key `{key}`: bad number {n}")),
                     Value::Null => Ok(f64::NAN),
-                    other => Err(format!("key `scores`: expected numbers, got {other}")),
+                    other => Err(format!("key `{key}`: expected numbers, got {other}")),
                 })
                 .collect(),
             Some(other) => Err(format!(
-                "key `scores`: expected an array of numbers, got {other}"
+                "key `{key}`: expected an array of numbers, got {other}"
             )),
         }
     }

@@ -12,7 +12,6 @@ use candle_core::{Device, Tensor};
 use rand::Rng;
 use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
-use serde_json::{json, Value};
 use std::collections::HashMap;
 use std::path::Path;
 
@@ -47,19 +46,41 @@ impl SacAccumulator {
     }
 }
 
-/// The JSON line of one log interval (`steps_per_s`: env steps per second).
-pub fn train_record(step: usize, acc: &SacAccumulator, steps_per_s: f64) -> Value {
-    json!({
-        "kind": "train",
-        "step": step,
-        "critic_loss": acc.mean(0),
-        "actor_loss": acc.mean(1),
-        "alpha": acc.mean(2),
-        "entropy": acc.mean(3),
-        "alpha_loss": acc.mean(4),
-        "steps_per_s": steps_per_s,
-        "updates": acc.count,
-    })
+/// One `"kind":"train"` line of `reg sac`: the means over a log interval (`None`, written
+/// `null`, while no update happened in it).
+#[derive(Debug, Clone, PartialEq, Serialize)]
+#[serde(tag = "kind", rename = "train")]
+pub struct SacTrainRecord {
+    /// Env step.
+    pub step: u64,
+    /// Critic loss.
+    pub critic_loss: Option<f64>,
+    /// Actor loss.
+    pub actor_loss: Option<f64>,
+    /// Temperature α.
+    pub alpha: Option<f64>,
+    /// Policy entropy estimate.
+    pub entropy: Option<f64>,
+    /// Temperature loss.
+    pub alpha_loss: Option<f64>,
+    /// Env steps per second.
+    pub steps_per_s: f64,
+    /// Updates averaged into this line.
+    pub updates: u64,
+}
+
+/// The log line of one interval (`steps_per_s`: env steps per second).
+pub fn train_record(step: usize, acc: &SacAccumulator, steps_per_s: f64) -> SacTrainRecord {
+    SacTrainRecord {
+        step: step as u64,
+        critic_loss: acc.mean(0),
+        actor_loss: acc.mean(1),
+        alpha: acc.mean(2),
+        entropy: acc.mean(3),
+        alpha_loss: acc.mean(4),
+        steps_per_s,
+        updates: acc.count as u64,
+    }
 }
 
 /// Everything that evolves during a SAC run except the replay buffer and the env.

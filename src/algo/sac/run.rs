@@ -48,11 +48,10 @@ use crate::algo::trainer::eval_record;
 use crate::algo::AlgoError;
 use crate::data::{DataError, MetaValue};
 use crate::eval::{self, EvalOptions, EvalReport};
-use crate::run::log::{truncate_jsonl, JsonlLog};
+use crate::run::log::{truncate_jsonl, EpisodeRecord, JsonlLog};
 use crate::run::progress::{fmt_mean, progress_bar, Interval};
 use crate::run::{config_diff, lock::lock, RunDir};
 use candle_core::Device;
-use serde_json::json;
 use std::path::{Path, PathBuf};
 
 /// How to run the loop (everything that is not a hyperparameter).
@@ -333,9 +332,11 @@ pub fn run(config: SacConfig, opts: &SacOptions) -> Result<SacSummary, AlgoError
         let done = lp.step()?;
         let step = lp.learner.step;
         if let Some(end) = done.episode_end {
-            log.write(
-                &json!({"kind": "episode", "step": step, "return": end.ret, "length": end.length}),
-            )?;
+            log.record(&EpisodeRecord {
+                step: step as u64,
+                ret: end.ret,
+                length: end.length as u64,
+            })?;
             last_return = format!(" | ep return {:.1}", end.ret);
             episodes += 1;
         }
@@ -354,7 +355,7 @@ pub fn run(config: SacConfig, opts: &SacOptions) -> Result<SacSummary, AlgoError
         bar.inc(1);
 
         if step % config.log_every == 0 || step == config.steps {
-            log.write(&train_record(step, &acc, interval.rate()))?;
+            log.record(&train_record(step, &acc, interval.rate()))?;
             bar.set_message(format!(
                 "Q {} α {}{last_return}{last_eval}",
                 fmt_mean(acc.mean(0)),
@@ -369,7 +370,7 @@ pub fn run(config: SacConfig, opts: &SacOptions) -> Result<SacSummary, AlgoError
             || step == config.steps;
         if eval_due && config.eval_episodes > 0 {
             let report = evaluate(&lp.learner)?;
-            log.write(&eval_record(step, &report))?;
+            log.record(&eval_record(step, &report))?;
             last_eval = match report.score_mean {
                 Some(s) => format!(" | score {s:.1}"),
                 None => format!(" | eval return {:.1}", report.return_mean),
