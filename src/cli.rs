@@ -26,6 +26,29 @@ pub fn progress_style(template: &str) -> indicatif::ProgressStyle {
         )
 }
 
+/// The exit status of a process whose reader went away (128 + SIGPIPE, as a shell reports
+/// `yes | head`).
+pub const BROKEN_PIPE_EXIT: i32 = 141;
+
+/// Makes output into a closed pipe (`reg dataset info F | head`) end the process quietly with
+/// [`BROKEN_PIPE_EXIT`], as Unix tools do, instead of Rust's "failed printing to stdout"
+/// panic; every other panic is reported as before.
+pub fn quiet_on_broken_pipe() {
+    let default = std::panic::take_hook();
+    std::panic::set_hook(Box::new(move |info| {
+        let message = info
+            .payload()
+            .downcast_ref::<String>()
+            .map(String::as_str)
+            .or_else(|| info.payload().downcast_ref::<&str>().copied())
+            .unwrap_or("");
+        if message.starts_with("failed printing to std") && message.contains("Broken pipe") {
+            std::process::exit(BROKEN_PIPE_EXIT);
+        }
+        default(info);
+    }));
+}
+
 #[cfg(test)]
 mod tests {
     #[test]

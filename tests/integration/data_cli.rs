@@ -710,3 +710,29 @@ fn an_unknown_metadata_env_is_quoted_and_a_failed_start_leaves_nothing() {
     );
     assert!(!out.exists(), "a failed start left {}", out.display());
 }
+
+/// Output into a closed pipe (`reg dataset info F | head`) ends `reg` quietly with 141, as
+/// Unix tools end, not with Rust's "failed printing to stdout" panic.
+#[test]
+fn a_closed_stdout_ends_the_command_quietly() {
+    let (reader, writer) = std::io::pipe().unwrap();
+    drop(reader);
+    let o = crate::train_support::output(
+        std::process::Command::new(env!("CARGO_BIN_EXE_reg"))
+            .args(["dataset", "info"])
+            .arg(fixture("hopper_medium-v2.hdf5")),
+    );
+    assert!(o.status.success(), "{}", stderr(&o));
+    let mut child = crate::train_support::spawn(
+        std::process::Command::new(env!("CARGO_BIN_EXE_reg"))
+            .args(["dataset", "info"])
+            .arg(fixture("hopper_medium-v2.hdf5"))
+            .stdout(writer)
+            .stderr(std::process::Stdio::piped()),
+    );
+    let status = child.wait().unwrap();
+    let mut err = String::new();
+    std::io::Read::read_to_string(&mut child.stderr.take().unwrap(), &mut err).unwrap();
+    assert_eq!(status.code(), Some(reg::cli::BROKEN_PIPE_EXIT), "{err}");
+    assert!(!err.contains("panicked"), "{err}");
+}

@@ -65,6 +65,7 @@ enum Command {
 const GEMM_THREADING_THRESHOLD: usize = 8_000_000;
 
 fn main() -> ExitCode {
+    reg::cli::quiet_on_broken_pipe();
     // Candle's pool for large elementwise ops spin-waits on its worker at every op, which
     // costs more than the op on a busy or SMT-shared 2-core machine (docs/BENCHMARKS.md);
     // results do not depend on it. Set before the first candle op: candle reads it once.
