@@ -32,6 +32,12 @@ fn device_flag_selects_the_cpu_and_refuses_what_the_build_lacks() {
         String::from_utf8_lossy(&ok.stderr)
     );
     assert!(dir.path().join("cpu/config.json").is_file());
+    // The banner names each algorithm's own settings only: BC has no alpha or lambda.
+    let banner = String::from_utf8_lossy(&ok.stderr);
+    assert!(
+        banner.contains("reg train: bc on") && !banner.contains("alpha"),
+        "{banner}"
+    );
 
     let bad = [
         ("tpu", "expected cpu, cuda or cuda:N"),

@@ -172,15 +172,19 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             config.env
         );
     }
+    // What each algorithm's own settings are: REG's α and λ, IQL's expectile and β.
+    let settings = match config.algo {
+        Algo::Reg => format!("alpha {} lambda {}, ", config.alpha, config.lambda),
+        Algo::Iql => format!("expectile {} beta {}, ", config.expectile, config.beta),
+        Algo::Bc => String::new(),
+    };
     eprintln!(
-        "reg train: {} on {} (env {}, {} transitions, {} episodes), alpha {} lambda {}, {} steps, batch {} -> {}",
+        "reg train: {} on {} (env {}, {} transitions, {} episodes), {settings}{} steps, batch {} -> {}",
         config.algo.name(),
         dataset,
         env,
         data.transitions.len(),
         data.report.episodes,
-        config.alpha,
-        config.lambda,
         config.steps,
         config.batch_size,
         args.out.display()
