@@ -444,7 +444,7 @@ pub fn draw_learning_curves(runs: &[Run], out: &Path, (width, height): (u32, u32
         chart
             .configure_mesh()
             .x_desc("gradient steps")
-            .y_desc("normalized score")
+            .y_desc("normalized score (mean over seeds, band ± std)")
             .light_line_style(WHITE)
             .x_label_formatter(&|v| format_step(*v))
             .label_style((FONT_FAMILY, 14))
@@ -515,7 +515,9 @@ pub fn draw_learning_curves(runs: &[Run], out: &Path, (width, height): (u32, u32
             .light_line_style(WHITE)
             .x_label_formatter(&|v| format_step(*v))
             .y_label_formatter(&|v| format!("{:.1}", if v.abs() < 1e-9 { 0.0 } else { *v }))
+            .y_desc("cosine")
             .label_style((FONT_FAMILY, 13))
+            .axis_desc_style((FONT_FAMILY, 14))
             .draw()
             .map_err(&err)?;
         chart
@@ -577,15 +579,26 @@ pub fn draw_learning_curves(runs: &[Run], out: &Path, (width, height): (u32, u32
                     .configure_mesh()
                     .light_line_style(WHITE)
                     .x_desc("gradient steps")
+                    .y_desc("gradient norm")
                     .x_label_formatter(&|v| format_step(*v))
                     .label_style((FONT_FAMILY, 13))
+                    .axis_desc_style((FONT_FAMILY, 14))
                     .draw()
                     .map_err(&err)?;
+                let mut any = false;
                 for (k, (a, b)) in wbc.iter().zip(&pg).enumerate() {
                     let color = colors[k];
+                    if a.is_empty() && b.is_empty() {
+                        continue;
+                    }
+                    any = true;
                     chart
                         .draw_series(LineSeries::new(series(a), color.stroke_width(2)))
-                        .map_err(&err)?;
+                        .map_err(&err)?
+                        .label(groups[k].label.clone())
+                        .legend(move |(x, y)| {
+                            PathElement::new(vec![(x, y), (x + 18, y)], color.stroke_width(2))
+                        });
                     chart
                         .draw_series(DashedLineSeries::new(
                             series(b),
@@ -593,6 +606,16 @@ pub fn draw_learning_curves(runs: &[Run], out: &Path, (width, height): (u32, u32
                             4,
                             color.stroke_width(2),
                         ))
+                        .map_err(&err)?;
+                }
+                if any {
+                    chart
+                        .configure_series_labels()
+                        .position(SeriesLabelPosition::LowerRight)
+                        .label_font((FONT_FAMILY, 13))
+                        .background_style(WHITE.mix(0.85))
+                        .border_style(BLACK.mix(0.4))
+                        .draw()
                         .map_err(&err)?;
                 }
             }};

@@ -33,9 +33,10 @@ pub fn maze_trajectories_for(
     goals: &[[f64; 2]],
     paths: &[Vec<[f64; 2]>],
     out: &Path,
+    title: &str,
 ) -> Result<()> {
     let start = maze.cell_xy(maze.reset_cell());
-    maze_trajectories(&maze_walls(maze), start, goals, paths, out)
+    maze_trajectories(&maze_walls(maze), start, goals, paths, out, title)
 }
 
 /// Default figure size of [`locomotion_traces`].
@@ -52,16 +53,19 @@ pub fn maze_image_size(rows: usize, cols: usize) -> (u32, u32) {
 /// `walls[i][j]` is true where cell (row i, column j) is a wall block (`1` / `#` in D4RL's maps);
 /// rows may not be ragged. `start` and `goals` are world xy (see [`cell_center`]): one goal
 /// shared by every episode, or one per episode (AntMaze `-v2` draws a goal per episode);
-/// `paths` holds one xy polyline per episode. Non-finite points are skipped.
+/// `paths` holds one xy polyline per episode. Non-finite points are skipped. `title` heads the
+/// figure (what was rolled out, e.g. the env and the checkpoint), followed by the episode
+/// count; empty: "Maze trajectories".
 pub fn maze_trajectories(
     walls: &[Vec<bool>],
     start: [f64; 2],
     goals: &[[f64; 2]],
     paths: &[Vec<[f64; 2]>],
     out: &Path,
+    title: &str,
 ) -> Result<()> {
     let size = maze_image_size(walls.len(), walls.first().map_or(0, |r| r.len()));
-    maze_trajectories_sized(walls, start, goals, paths, out, size)
+    maze_trajectories_sized(walls, start, goals, paths, out, size, title)
 }
 
 /// [`maze_trajectories`] with an explicit image size in pixels.
@@ -72,6 +76,7 @@ pub fn maze_trajectories_sized(
     paths: &[Vec<[f64; 2]>],
     out: &Path,
     (width, height): (u32, u32),
+    title: &str,
 ) -> Result<()> {
     let rows = walls.len();
     let cols = walls.first().map_or(0, |r| r.len());
@@ -97,7 +102,15 @@ pub fn maze_trajectories_sized(
     root.fill(&WHITE).map_err(&err)?;
     let mut chart = ChartBuilder::on(&root)
         .caption(
-            format!("Maze trajectories ({} episodes)", paths.len()),
+            format!(
+                "{} ({} episodes)",
+                if title.is_empty() {
+                    "Maze trajectories"
+                } else {
+                    title
+                },
+                paths.len()
+            ),
             (FONT_FAMILY, 22),
         )
         .margin(12)
@@ -203,9 +216,10 @@ pub fn maze_trajectories_sized(
 /// Plots x position (top) and reward (bottom) over time, one line per episode, into the PNG `out`.
 ///
 /// Each episode is `(x_positions, rewards)`, one value per step (the two may differ in length:
-/// each is drawn over its own steps).
-pub fn locomotion_traces(episodes: &[(Vec<f64>, Vec<f64>)], out: &Path) -> Result<()> {
-    locomotion_traces_sized(episodes, out, DEFAULT_SIZE)
+/// each is drawn over its own steps). A non-empty `title` heads the figure (what was rolled
+/// out, e.g. the env and the checkpoint).
+pub fn locomotion_traces(episodes: &[(Vec<f64>, Vec<f64>)], out: &Path, title: &str) -> Result<()> {
+    locomotion_traces_sized(episodes, out, DEFAULT_SIZE, title)
 }
 
 /// [`locomotion_traces`] with an explicit image size in pixels.
@@ -213,6 +227,7 @@ pub fn locomotion_traces_sized(
     episodes: &[(Vec<f64>, Vec<f64>)],
     out: &Path,
     (width, height): (u32, u32),
+    title: &str,
 ) -> Result<()> {
     if episodes.is_empty() {
         return Err(PlotError::Input("locomotion_traces: no episodes".into()));
@@ -222,6 +237,12 @@ pub fn locomotion_traces_sized(
     let err = draw_err(out);
     let root = BitMapBackend::new(out, (width, height)).into_drawing_area();
     root.fill(&WHITE).map_err(&err)?;
+    let root = if title.is_empty() {
+        root
+    } else {
+        root.titled(title, (FONT_FAMILY, 22)).map_err(&err)?
+    };
+    let height = root.dim_in_pixel().1;
     let (top, bottom) = root.split_vertically(height / 2);
     let xs: Vec<&Vec<f64>> = episodes.iter().map(|e| &e.0).collect();
     let rewards: Vec<&Vec<f64>> = episodes.iter().map(|e| &e.1).collect();

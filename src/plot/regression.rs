@@ -509,8 +509,8 @@ pub fn draw_figure(
                 .caption(*title, title_font)
                 .margin(8)
                 .margin_right(18)
-                .x_label_area_size(28)
-                .y_label_area_size(36)
+                .x_label_area_size(40)
+                .y_label_area_size(50)
                 .build_cartesian_2d(0f64..1f64, y_lo..y_hi)
                 .map_err(&err)?;
             chart
@@ -518,7 +518,14 @@ pub fn draw_figure(
                 .light_line_style(WHITE.mix(0.0))
                 .x_labels(6)
                 .y_labels(6)
+                .x_desc("x")
+                .y_desc(if r == 0 {
+                    "y (samples)"
+                } else {
+                    "y, fitted V(x)"
+                })
                 .label_style(font)
+                .axis_desc_style(font)
                 .draw()
                 .map_err(&err)?;
             let (radius, color) = if r == 0 {

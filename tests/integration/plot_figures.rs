@@ -539,7 +539,14 @@ fn umaze_trajectories_png() {
         }
         p
     };
-    maze_trajectories_for(Maze::Umaze, &[[0.6, 8.4]], &[path(0.3), path(-0.4)], &out).unwrap();
+    maze_trajectories_for(
+        Maze::Umaze,
+        &[[0.6, 8.4]],
+        &[path(0.3), path(-0.4)],
+        &out,
+        "antmaze-umaze: test paths",
+    )
+    .unwrap();
     let img = decode(&out);
     assert_eq!(img.dimensions(), maze_image_size(5, 5));
     assert!(
@@ -550,7 +557,7 @@ fn umaze_trajectories_png() {
     assert!(count_color(&img, [213, 94, 0]) > 200, "second path drawn");
 
     let ragged = vec![vec![true, false], vec![true]];
-    let e = reg::plot::maze::maze_trajectories(&ragged, [0.0, 0.0], &[[1.0, 1.0]], &[], &out)
+    let e = reg::plot::maze::maze_trajectories(&ragged, [0.0, 0.0], &[[1.0, 1.0]], &[], &out, "")
         .unwrap_err();
     assert!(e.to_string().contains("row 1"), "{e}");
 }
@@ -568,7 +575,7 @@ fn locomotion_traces_png() {
             (x, r)
         })
         .collect();
-    locomotion_traces(&episodes, &out).unwrap();
+    locomotion_traces(&episodes, &out, "hopper: test episodes").unwrap();
     let img = decode(&out);
     assert_eq!(img.dimensions(), reg::plot::maze::DEFAULT_SIZE);
     assert!(
@@ -576,7 +583,7 @@ fn locomotion_traces_png() {
         "third episode drawn"
     );
     assert!(matches!(
-        locomotion_traces(&[], &out),
+        locomotion_traces(&[], &out, ""),
         Err(PlotError::Input(_))
     ));
 }

@@ -63,7 +63,9 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     };
     let report = evaluate_checkpoint(args.env.as_deref(), &args.ckpt, &opts)?;
     if let Some(out) = &args.plot {
-        plot(&report.env, &report, out).with_context(|| format!("--plot {}", out.display()))?;
+        let title = format!("{}: {}", report.env, args.ckpt.display());
+        plot(&report.env, &report, out, &title)
+            .with_context(|| format!("--plot {}", out.display()))?;
     }
     if args.json {
         let v = serde_json::json!({
@@ -97,13 +99,13 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     Ok(())
 }
 
-fn plot(env: &str, report: &EvalReport, out: &Path) -> anyhow::Result<()> {
+fn plot(env: &str, report: &EvalReport, out: &Path, title: &str) -> anyhow::Result<()> {
     let traces = report.episodes.iter().map(|e| &e.trace);
     match reg::envs::registry::resolve(env)? {
         EnvKind::AntMaze(maze, _) => {
             let paths: Vec<Vec<[f64; 2]>> = traces.clone().map(|t| t.positions.clone()).collect();
             let goals: Vec<[f64; 2]> = traces.filter_map(|t| t.goal).collect();
-            maze::maze_trajectories_for(maze, &goals, &paths, out)?;
+            maze::maze_trajectories_for(maze, &goals, &paths, out, title)?;
         }
         _ => {
             let episodes: Vec<(Vec<f64>, Vec<f64>)> = traces
@@ -114,7 +116,7 @@ fn plot(env: &str, report: &EvalReport, out: &Path) -> anyhow::Result<()> {
                     )
                 })
                 .collect();
-            maze::locomotion_traces(&episodes, out)?;
+            maze::locomotion_traces(&episodes, out, title)?;
         }
     }
     eprintln!("wrote {}", out.display());
