@@ -37,7 +37,24 @@ pub struct RunInfo {
     pub alpha: Option<f64>,
     /// REG OPG λ.
     pub lambda: Option<f64>,
+    /// Every other setting of config.json (compact JSON values) except the seed, the eval
+    /// and logging intervals: runs that differ here (length, batch, expectile, ...) are not
+    /// seeds of one curve.
+    pub settings: BTreeMap<String, String>,
 }
+
+/// config.json keys that do not make runs different experiments.
+const NOT_SETTINGS: [&str; 9] = [
+    "algo",
+    "seed",
+    "dataset",
+    "env",
+    "alpha",
+    "lambda",
+    "eval_every",
+    "log_every",
+    "checkpoint_every",
+];
 
 impl RunInfo {
     /// The task a run belongs to: its dataset, else its env, else `?`.
@@ -127,6 +144,11 @@ pub fn parse_config(path: &Path, text: &str) -> Result<RunInfo> {
                 .ok_or_else(|| bad(format!("key `seed`: expected an unsigned integer, got {v}")))?,
         ),
     };
+    let settings = obj
+        .iter()
+        .filter(|(k, _)| !NOT_SETTINGS.contains(&k.as_str()))
+        .map(|(k, v)| (k.clone(), v.to_string()))
+        .collect();
     Ok(RunInfo {
         algo,
         seed,
@@ -134,6 +156,7 @@ pub fn parse_config(path: &Path, text: &str) -> Result<RunInfo> {
         env: string("env")?,
         alpha: number("alpha")?,
         lambda: number("lambda")?,
+        settings,
     })
 }
 
@@ -168,10 +191,18 @@ pub struct RunGroup {
 
 /// Groups runs by task and algorithm. REG runs are further split by (α, λ): λ = 0 is labelled
 /// `reg (λ=0)`; when a task has several REG settings with λ ≠ 0, their labels carry α and λ.
-/// Groups come in order of first appearance.
+/// Runs that differ in any other setting (steps, batch, expectile, ...) are groups of their
+/// own, labelled with the settings that tell them apart (`iql [steps=50000]`), never seeds of
+/// one curve. Groups come in order of first appearance.
 pub fn group_runs(runs: &[Run]) -> Vec<RunGroup> {
-    // Key: (task, algo, α, λ); α/λ only distinguish REG runs.
-    type Key = (String, String, Option<u64>, Option<u64>);
+    // Key: (task, algo, α, λ, other settings); α/λ only distinguish REG runs.
+    type Key = (
+        String,
+        String,
+        Option<u64>,
+        Option<u64>,
+        BTreeMap<String, String>,
+    );
     let key_of = |info: &RunInfo| -> Key {
         let algo = info.algo.to_lowercase();
         let is_reg = algo == "reg";
@@ -181,6 +212,7 @@ pub fn group_runs(runs: &[Run]) -> Vec<RunGroup> {
             algo,
             bits(info.alpha),
             bits(info.lambda),
+            info.settings.clone(),
         )
     };
     let mut keys: Vec<Key> = Vec::new();
@@ -199,20 +231,38 @@ pub fn group_runs(runs: &[Run]) -> Vec<RunGroup> {
     keys.iter()
         .zip(members)
         .map(|(key, runs_of)| {
-            let (task, algo, _, _) = key;
+            let (task, algo, alpha, lambda, settings) = key;
             let info = &runs[runs_of[0]].info;
             let mut label = algo.clone();
             if info.is_reg_without_opg() {
                 label.push_str(" (λ=0)");
             } else if algo == "reg" {
-                let opg_settings = keys
+                let opg_settings: std::collections::BTreeSet<_> = keys
                     .iter()
                     .filter(|k| k.0 == *task && k.1 == "reg" && k.3 != Some(0f64.to_bits()))
-                    .count();
+                    .map(|k| (k.2, k.3))
+                    .collect();
+                let opg_settings = opg_settings.len();
                 if opg_settings > 1 {
                     let fmt = |v: Option<f64>| v.map_or("?".to_string(), |v| format!("{v}"));
                     label.push_str(&format!(" (α={}, λ={})", fmt(info.alpha), fmt(info.lambda)));
                 }
+            }
+            // The settings in which this group differs from another of the same task,
+            // algorithm, α and λ.
+            let mut differing: Vec<String> = Vec::new();
+            for other in keys.iter().filter(|k| {
+                (&k.0, &k.1, &k.2, &k.3) == (task, algo, alpha, lambda) && k.4 != *settings
+            }) {
+                for (name, value) in settings {
+                    let entry = format!("{name}={value}");
+                    if other.4.get(name) != Some(value) && !differing.contains(&entry) {
+                        differing.push(entry);
+                    }
+                }
+            }
+            if !differing.is_empty() {
+                label.push_str(&format!(" [{}]", differing.join(", ")));
             }
             if several_tasks {
                 label = format!("{task}: {label}");

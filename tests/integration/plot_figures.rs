@@ -288,6 +288,27 @@ fn runs_are_read_grouped_and_averaged_over_seeds() {
     );
 }
 
+/// Runs of one algorithm that differ in another setting (here their length) are two curves,
+/// each labelled with what tells it apart, not two seeds of one curve.
+#[test]
+fn runs_of_other_settings_are_not_merged_as_seeds() {
+    let dir = tempfile::tempdir().unwrap();
+    let a = write_run(dir.path(), "iql_a", "iql", 0, 0.5, &[(100, 10.0)]);
+    let b = write_run(dir.path(), "iql_b", "iql", 1, 0.5, &[(100, 20.0)]);
+    let c = write_run(dir.path(), "iql_c", "iql", 2, 0.5, &[(100, 30.0)]);
+    let config = b.join("config.json");
+    let text = std::fs::read_to_string(&config).unwrap();
+    std::fs::write(&config, text.replace("\"steps\": 300", "\"steps\": 600")).unwrap();
+    let runs: Vec<Run> = [a, b, c].iter().map(|d| read_run(d).unwrap()).collect();
+    let groups = group_runs(&runs);
+    let labels: Vec<&str> = groups.iter().map(|g| g.label.as_str()).collect();
+    assert_eq!(labels, ["iql [steps=300]", "iql [steps=600]"]);
+    assert_eq!(
+        (groups[0].runs.clone(), groups[1].runs.clone()),
+        (vec![0, 2], vec![1])
+    );
+}
+
 #[test]
 fn legend_counts_only_runs_with_scores_as_seeds() {
     let dir = tempfile::tempdir().unwrap();
