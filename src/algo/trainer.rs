@@ -202,8 +202,13 @@ pub fn train_on(
         Ok(eval::evaluate(&config.env, &policy, &eval_opts)?)
     };
     let mut final_eval = None;
-    let mut interval = Interval::new();
     let mut last_eval_msg = String::new();
+    // The untrained policy too, so that a learning curve starts at step 0 (a fresh run only:
+    // a resumed one has it in its log already).
+    if resumed_from.is_none() && config.eval_every > 0 && config.eval_episodes > 0 {
+        log.record(&eval_record(0, &evaluate(&learner)?))?;
+    }
+    let mut interval = Interval::new();
     while learner.step < steps {
         let stats = learner.update(data)?;
         if let Some((what, value)) = stats.non_finite_loss() {

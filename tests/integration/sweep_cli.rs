@@ -290,8 +290,9 @@ fn sweep_runs_the_grid_skips_resumes_and_reports() {
                         .filter(|v| v["kind"] == "eval")
                         .map(|v| v["score_mean"].as_f64().unwrap())
                         .collect();
-                    assert_eq!(evals.len(), 2, "{d} {label} seed {seed}");
-                    (evals[0] + evals[1]) / 2.0
+                    // Step 0 (the untrained policy), then the two the table averages.
+                    assert_eq!(evals.len(), 3, "{d} {label} seed {seed}");
+                    (evals[1] + evals[2]) / 2.0
                 })
                 .collect();
             let (m, s) = mean_std(&per_run);
@@ -307,13 +308,13 @@ fn sweep_runs_the_grid_skips_resumes_and_reports() {
     // More evaluations than a run has: an error naming its log, no table.
     let o = reg(
         dir,
-        &["sweep", "spec.toml", "--report", "--score-evals", "3"],
+        &["sweep", "spec.toml", "--report", "--score-evals", "4"],
     );
     assert_eq!(o.status.code(), Some(1), "{}", stderr(&o));
-    for needle in ["log.jsonl", "score_evals = 3", "has 2"] {
+    for needle in ["log.jsonl", "score_evals = 4", "has 3"] {
         assert!(stderr(&o).contains(needle), "{}", stderr(&o));
     }
-    assert!(!out.join("summary-last-3.md").exists());
+    assert!(!out.join("summary-last-4.md").exists());
 
     // Interrupt one run after its first checkpoint: only ckpt_100 is left.
     let run = out.join(datasets[1]).join("bc").join("seed1");

@@ -88,12 +88,18 @@ fn reg_train_runs_resumes_and_evaluates() {
             .count(),
         4
     );
-    assert_eq!(
-        log.lines()
-            .filter(|l| l.contains("\"kind\":\"eval\""))
-            .count(),
-        2
-    );
+    // The untrained policy at step 0, then every --eval-every steps and at the end.
+    let eval_steps: Vec<u64> = log
+        .lines()
+        .filter(|l| l.contains("\"kind\":\"eval\""))
+        .map(|l| {
+            serde_json::from_str::<serde_json::Value>(l).unwrap()["step"]
+                .as_u64()
+                .unwrap()
+        })
+        .collect();
+    assert_eq!(eval_steps.len(), 3, "{eval_steps:?}");
+    assert_eq!(eval_steps[0], 0);
     // Every line carries the wall-clock time it was written, in order.
     let times: Vec<f64> = log
         .lines()
