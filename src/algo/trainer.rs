@@ -13,7 +13,6 @@ use crate::run::log::{EvalRecord, JsonlLog, TrainRecord};
 use crate::run::progress::{fmt_mean, progress_bar, Interval};
 use crate::run::{config_diff, RunDir};
 use candle_core::Device;
-
 use sha2::{Digest, Sha256};
 use std::path::PathBuf;
 

@@ -39,7 +39,7 @@ impl JsonlLog {
     /// that a run's progress can be put on a clock; like `steps_per_s`, it is the one field
     /// two identical runs do not share.
     pub fn write(&mut self, v: &Value) -> Result<(), RunError> {
-        self.write_value(v)
+        self.append(v.clone())
     }
 
     /// Appends a typed line ([`TrainRecord`], [`EvalRecord`], ...) as [`JsonlLog::write`]
@@ -49,11 +49,10 @@ impl JsonlLog {
             path: self.path.clone(),
             message: format!("a log line: {e}"),
         })?;
-        self.write_value(&v)
+        self.append(v)
     }
 
-    fn write_value(&mut self, v: &Value) -> Result<(), RunError> {
-        let mut v = v.clone();
+    fn append(&mut self, mut v: Value) -> Result<(), RunError> {
         if let Value::Object(fields) = &mut v {
             let now = std::time::SystemTime::now()
                 .duration_since(std::time::UNIX_EPOCH)
