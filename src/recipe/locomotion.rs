@@ -35,8 +35,8 @@
 
 use super::config::{Kind, RecipeConfig, Selection};
 use super::error::{run_err, RecipeError};
-use super::probe::probe_pick;
-use super::sac_run::{open_run, Chosen, ProbePick, SacRun};
+use super::probe::{probe_pick, record_file};
+use super::sac_run::{open_run, Chosen, FileCheck, SacRun};
 use crate::data::collect::{collect_with_metadata, CollectConfig};
 use crate::data::{hdf5io, Dataset, MetaValue, ReadOptions};
 use crate::envs::EnvKind;
@@ -322,20 +322,36 @@ impl Plan {
         };
         let stats =
             collect_with_metadata(env.as_mut(), policy.as_ref(), &cfg, meta, out, progress)?;
-        if let Some(pick) = chosen.and_then(|c| c.probe.as_ref()) {
-            self.check_collected(out, pick)?;
+        if let Some(ch) = chosen.filter(|c| c.probe.is_some()) {
+            self.check_collected(out, ch)?;
         }
         Ok(stats.steps)
     }
 
     /// The probe picks a checkpoint by a short collection, but the calibration's criterion is
     /// the file's own mean: a file whose episodes miss the target by more than the tolerance
-    /// is removed, not kept as calibrated.
-    fn check_collected(&self, out: &Path, pick: &ProbePick) -> Result<(), RecipeError> {
+    /// is removed, not kept as calibrated. The mean is recorded in the run's probes, so the
+    /// next pick ranks the checkpoint by it rather than collecting the same file again.
+    fn check_collected(&self, out: &Path, chosen: &Chosen) -> Result<(), RecipeError> {
+        let Some(pick) = &chosen.probe else {
+            return Ok(());
+        };
         let summary = Dataset::read(out, ReadOptions::default())?.summary();
         let Some(mean) = summary.normalized.map(|n| n.mean) else {
             return Ok(());
         };
+        let file = FileCheck {
+            rows: self.config.steps,
+            score: mean,
+            episodes: summary.episodes,
+        };
+        record_file(
+            &self.config,
+            &chosen.run,
+            chosen.eval.step,
+            (pick.score, pick.episodes),
+            file,
+        )?;
         let distance = (mean - pick.target).abs();
         if distance <= self.config.tolerance {
             return Ok(());

@@ -1,11 +1,14 @@
 //! Probe-based checkpoint selection ([`super::Selection::D4rl`]): each candidate checkpoint
 //! collects a short probe with the dataset's settings, and the one whose episodes' mean
 //! normalized return is closest to D4RL's own file of the same name
-//! ([`crate::data::d4rl`]) is taken. Probes are cached in the run's [`PROBES_FILE`].
+//! ([`crate::data::d4rl`]) is taken. Probes are cached in the run's [`PROBES_FILE`], and so
+//! is the mean of every file collected from a pick ([`record_file`]): a candidate whose file
+//! was made competes by that mean from then on, so a file refused once is not collected
+//! again while its probe still looks best.
 
 use super::config::RecipeConfig;
 use super::error::{run_err, RecipeError};
-use super::sac_run::{Chosen, EvalPoint, ProbePick, SacRun};
+use super::sac_run::{Chosen, EvalPoint, FileCheck, ProbePick, SacRun};
 use crate::data::collect::CollectConfig;
 use crate::envs::EnvKind;
 pub use crate::run::PROBES_FILE;
@@ -19,9 +22,32 @@ pub struct Probe {
     pub score: f64,
     /// Finished episodes.
     pub episodes: usize,
+    /// The file of the dataset's length collected from it, when one was.
+    pub file: Option<FileCheck>,
 }
 
-/// One line of [`PROBES_FILE`]: a probe and the settings it was made with.
+impl Probe {
+    /// What the candidate is ranked by: its file's mean once a file was collected (the
+    /// calibration's own criterion), else its probe's.
+    pub fn ranked_score(&self) -> f64 {
+        self.file.as_ref().map_or(self.score, |f| f.score)
+    }
+
+    /// `probe 102.6 over 20 episodes`, or with the file's mean first when there is one.
+    pub fn describe(&self) -> String {
+        let probe = format!("probe {:.2} over {} episodes", self.score, self.episodes);
+        match &self.file {
+            Some(f) => format!(
+                "its {}-row file {:.2} over {} episodes ({probe})",
+                f.rows, f.score, f.episodes
+            ),
+            None => probe,
+        }
+    }
+}
+
+/// One line of [`PROBES_FILE`]: a probe and the settings it was made with; a line with
+/// `file` records a file collected with those settings (and repeats the probe).
 #[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
 struct ProbeLine {
     step: usize,
@@ -30,6 +56,8 @@ struct ProbeLine {
     deterministic: bool,
     score: f64,
     episodes: usize,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    file: Option<FileCheck>,
 }
 
 /// The normalized return the `role` (`medium`, `expert`) checkpoint of `env` is to match:
@@ -74,17 +102,18 @@ pub(super) fn probe_pick(
     let probes = probe_candidates(config, env, run)?;
     let mut best = &probes[0];
     for p in &probes[1..] {
-        if (p.score - target).abs() < (best.score - target).abs() {
+        if (p.ranked_score() - target).abs() < (best.ranked_score() - target).abs() {
             best = p;
         }
     }
-    let distance = (best.score - target).abs();
+    let distance = (best.ranked_score() - target).abs();
     if !best.eval.checkpoint.is_file() {
         return Err(run_err(
             &best.eval.checkpoint,
             format!(
-                "the closest {role} candidate (step {}, cached probe {:.1}, target {target:.1}) has no checkpoint file any more; restore it, or delete its line from {PROBES_FILE} to choose among the others",
-                best.eval.step, best.score
+                "the closest {role} candidate (step {}, cached {}, target {target:.1}) has no checkpoint file any more; restore it, or delete its lines from {PROBES_FILE} to choose among the others",
+                best.eval.step,
+                best.describe()
             ),
         ));
     }
@@ -92,12 +121,12 @@ pub(super) fn probe_pick(
         return Err(run_err(
             &run.dir,
             format!(
-                "no {role} checkpoint within {} normalized points of the target {target:.1} ({source}): the closest of {} probed is {} (step {}) with {:.1}, {distance:.1} away; pass --tolerance {:.0} to accept it",
+                "no {role} checkpoint within {} normalized points of the target {target:.1} ({source}): the closest of {} probed is {} (step {}) with {}, {distance:.1} away; pass --tolerance {:.0} to accept it",
                 config.tolerance,
                 probes.len(),
                 best.eval.checkpoint.display(),
                 best.eval.step,
-                best.score,
+                best.describe(),
                 distance.ceil()
             ),
         ));
@@ -109,6 +138,7 @@ pub(super) fn probe_pick(
         target,
         source,
         candidates: probes.len(),
+        file: best.file.clone(),
     });
     Ok(chosen)
 }
@@ -119,6 +149,7 @@ pub(super) fn probe_pick(
 /// [`PROBES_FILE`] under their settings: a cached candidate is not probed again, and one whose
 /// checkpoint file is gone (a run resumed on another machine keeps only some) still
 /// competes by its cached score. New probes run in parallel and are appended to the cache.
+/// A candidate carries the latest file recorded for it with `config.steps` rows.
 pub fn probe_candidates(
     config: &RecipeConfig,
     env: EnvKind,
@@ -152,6 +183,13 @@ pub fn probe_candidates(
         Err(e) => return Err(run_err(&cache_path, format!("cannot read it: {e}"))),
     };
     let lookup = |step: usize| cached.iter().find(|l| l.step == step);
+    let file_of = |step: usize| {
+        cached
+            .iter()
+            .rev()
+            .filter(|l| l.step == step)
+            .find_map(|l| l.file.clone().filter(|f| f.rows == config.steps))
+    };
     let fresh: Vec<&EvalPoint> = run
         .evals
         .iter()
@@ -161,27 +199,12 @@ pub fn probe_candidates(
         .par_iter()
         .map(|eval| probe(config, env, eval))
         .collect::<Result<_, _>>()?;
-    if !probed.is_empty() {
-        use std::io::Write;
-        let mut f = std::fs::OpenOptions::new()
-            .create(true)
-            .append(true)
-            .open(&cache_path)
-            .map_err(|e| run_err(&cache_path, format!("cannot write it: {e}")))?;
-        for p in probed.iter().filter(|p| p.score.is_finite()) {
-            let line = ProbeLine {
-                step: p.eval.step,
-                probe_steps: config.probe_steps,
-                seed: config.seed,
-                deterministic: config.deterministic,
-                score: p.score,
-                episodes: p.episodes,
-            };
-            let text = serde_json::to_string(&line).unwrap_or_default() + "\n";
-            f.write_all(text.as_bytes())
-                .map_err(|e| run_err(&cache_path, format!("cannot write it: {e}")))?;
-        }
-    }
+    let lines: Vec<ProbeLine> = probed
+        .iter()
+        .filter(|p| p.score.is_finite())
+        .map(|p| probe_line(config, p.eval.step, (p.score, p.episodes), None))
+        .collect();
+    append_lines(&cache_path, &lines)?;
     let mut all = probed;
     for eval in run.evals.iter().chain(&run.gone) {
         if let Some(l) = lookup(eval.step) {
@@ -189,11 +212,63 @@ pub fn probe_candidates(
                 eval: eval.clone(),
                 score: l.score,
                 episodes: l.episodes,
+                file: file_of(eval.step),
             });
         }
     }
     all.sort_by_key(|p| p.eval.step);
     Ok(all)
+}
+
+/// Records in `run`'s [`PROBES_FILE`] the mean of a file collected from the candidate at
+/// `step` with `config`'s settings (`score` over `episodes`, `config.steps` rows), beside the
+/// probe that picked it (`probe_score` over `probe_episodes`).
+pub(super) fn record_file(
+    config: &RecipeConfig,
+    run: &std::path::Path,
+    step: usize,
+    (probe_score, probe_episodes): (f64, usize),
+    file: FileCheck,
+) -> Result<(), RecipeError> {
+    let line = probe_line(config, step, (probe_score, probe_episodes), Some(file));
+    append_lines(&run.join(PROBES_FILE), &[line])
+}
+
+/// The cache line of the probe at `step` (`score` over `episodes`) made with `config`'s
+/// settings, and of the file collected from it, if any.
+fn probe_line(
+    config: &RecipeConfig,
+    step: usize,
+    (score, episodes): (f64, usize),
+    file: Option<FileCheck>,
+) -> ProbeLine {
+    ProbeLine {
+        step,
+        probe_steps: config.probe_steps,
+        seed: config.seed,
+        deterministic: config.deterministic,
+        score,
+        episodes,
+        file,
+    }
+}
+
+/// Appends `lines` to the cache at `path` (nothing when empty).
+fn append_lines(path: &std::path::Path, lines: &[ProbeLine]) -> Result<(), RecipeError> {
+    use std::io::Write;
+    if lines.is_empty() {
+        return Ok(());
+    }
+    let text: String = lines
+        .iter()
+        .map(|l| serde_json::to_string(l).unwrap_or_default() + "\n")
+        .collect();
+    std::fs::OpenOptions::new()
+        .create(true)
+        .append(true)
+        .open(path)
+        .and_then(|mut f| f.write_all(text.as_bytes()))
+        .map_err(|e| run_err(path, format!("cannot write it: {e}")))
 }
 
 /// One candidate's probe.
@@ -233,5 +308,6 @@ fn probe(config: &RecipeConfig, env: EnvKind, eval: &EvalPoint) -> Result<Probe,
         eval: eval.clone(),
         score: scores.iter().sum::<f64>() / scores.len() as f64,
         episodes: scores.len(),
+        file: None,
     })
 }

@@ -188,6 +188,19 @@ pub struct ProbePick {
     pub source: String,
     /// Candidates probed.
     pub candidates: usize,
+    /// The file collected from it before, when one was (it was ranked by that file's mean).
+    pub file: Option<FileCheck>,
+}
+
+/// The mean of a file collected from a candidate (make-dataset's check of it).
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct FileCheck {
+    /// Rows collected (`--steps`).
+    pub rows: usize,
+    /// Mean D4RL normalized return of the file's finished episodes.
+    pub score: f64,
+    /// Its finished episodes.
+    pub episodes: usize,
 }
 
 /// Opens a run and checks it trained `env`.

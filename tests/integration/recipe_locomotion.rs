@@ -950,13 +950,15 @@ fn d4rl_selection_probes_every_candidate_and_takes_the_closest() {
     // checkpoint, not probed again; a checkpoint whose file is gone competes by its cache.
     let cache = std::fs::read_to_string(run.join(recipe::PROBES_FILE)).unwrap();
     let with = |text: &str, settings: &str| text.lines().filter(|l| l.contains(settings)).count();
-    // Seed 2 here, seed 0 for the command-line run above: three lines each.
+    // Seed 2 here, seed 0 for the command-line run above: three lines each, and one more
+    // for the file collected above (its mean beside its probe).
     assert_eq!(
         with(&cache, "\"probe_steps\":400,\"seed\":2,"),
-        3,
+        4,
         "{cache}"
     );
-    assert_eq!(cache.lines().count(), 6, "{cache}");
+    assert_eq!(with(&cache, "\"file\":{\"rows\":1200,"), 1, "{cache}");
+    assert_eq!(cache.lines().count(), 7, "{cache}");
     std::fs::remove_file(run.join("ckpt_10.safetensors")).unwrap();
     let mut c = config("hopper", Kind::Medium, &out, Some(&run));
     c.selection = Selection::D4rl;
@@ -981,6 +983,8 @@ fn d4rl_selection_probes_every_candidate_and_takes_the_closest() {
         "--probe-only",
         "--probe-steps",
         "400",
+        "--steps",
+        "1200",
         "--seed",
         "2",
         "--target-score",
@@ -990,6 +994,19 @@ fn d4rl_selection_probes_every_candidate_and_takes_the_closest() {
     ]));
     assert!(
         listing.contains("(gone; cached probe)") && listing.contains("ckpt_15"),
+        "{listing}"
+    );
+    // The listing shows the file's mean beside the probe where a file of that length was
+    // made (step 10's 1200 rows), '-' elsewhere.
+    let row = |step: &str| {
+        listing
+            .lines()
+            .find(|l| l.split_whitespace().next() == Some(step))
+            .unwrap_or_else(|| panic!("no row for step {step}: {listing}"))
+            .to_string()
+    };
+    assert!(
+        !row("10").contains(" - ") && row("5").contains(" - "),
         "{listing}"
     );
     assert_eq!(
@@ -1024,7 +1041,7 @@ fn a_file_outside_the_tolerance_is_removed_whatever_its_probe_said() {
     write_log(&run, &[(5, 10.0), (10, 20.0), (15, 30.0)]);
     // Cached probes that promise far more than these tiny policies collect (about 1
     // normalized): the pick trusts them, the file's own mean does not.
-    let cache: String = [(5, 50.0), (10, 90.0), (15, 95.0)]
+    let cache: String = [(5, 50.0), (10, 52.0), (15, 47.0)]
         .iter()
         .map(|(step, score)| {
             format!(
@@ -1059,19 +1076,8 @@ fn a_file_outside_the_tolerance_is_removed_whatever_its_probe_said() {
             "--quiet",
         ])
     };
-    let out = dir.path().join("hopper-medium-v2.hdf5");
-    fails(
-        make("medium", &out, "5"),
-        &[
-            "hopper-medium-v2.hdf5",
-            "removed",
-            "from the target 50.0",
-            "probe gave 50.00 over 20 episodes",
-            "--tolerance",
-        ],
-    );
-    assert!(!out.exists());
-    // Both halves of medium-expert are held to it; nothing is left behind.
+    // Both halves of medium-expert are held to it; nothing is left behind. The medium half
+    // comes from step 5 (its probe is the closest).
     let me = dir.path().join("hopper-medium-expert-v2.hdf5");
     fails(
         make("medium-expert", &me, "5"),
@@ -1086,16 +1092,65 @@ fn a_file_outside_the_tolerance_is_removed_whatever_its_probe_said() {
         vec![std::ffi::OsString::from("hopper-sac")],
         "{left:?}"
     );
-    // A tolerance that covers the file's mean keeps it.
-    ok(make("medium", &out, "60"));
-    let mean = read(&out).summary().normalized.unwrap().mean;
-    assert!(
-        (mean - 50.0).abs() > 5.0 && (mean - 50.0).abs() <= 60.0,
-        "{mean}"
+    // Each refused file's mean is recorded beside its probe, and the candidate is ranked by
+    // it from then on: the next pick is the next-closest probe (step 10, then step 15), not
+    // the same file again.
+    let out = dir.path().join("hopper-medium-v2.hdf5");
+    fails(
+        make("medium", &out, "5"),
+        &[
+            "hopper-medium-v2.hdf5",
+            "removed",
+            "from the target 50.0",
+            "probe gave 52.00 over 20 episodes",
+            "--tolerance",
+        ],
+    );
+    assert!(!out.exists());
+    fails(make("medium", &out, "5"), &["removed", "probe gave 47.00"]);
+    let lines = std::fs::read_to_string(run.join(recipe::PROBES_FILE)).unwrap();
+    assert!(lines.starts_with(&cache), "the probes were kept: {lines}");
+    let files: Vec<(u64, f64)> = lines[cache.len()..]
+        .lines()
+        .map(|l| {
+            let v: serde_json::Value = serde_json::from_str(l).unwrap();
+            assert_eq!(v["file"]["rows"], 600, "{l}");
+            assert_eq!(v["probe_steps"], 400, "{l}");
+            (
+                v["step"].as_u64().unwrap(),
+                v["file"]["score"].as_f64().unwrap(),
+            )
+        })
+        .collect();
+    assert_eq!(
+        files.iter().map(|f| f.0).collect::<Vec<_>>(),
+        vec![5, 10, 15],
+        "{lines}"
+    );
+    // With every candidate's file known, the pick fails before collecting anything, naming
+    // the closest file's mean.
+    let (closest_step, closest) = files
+        .iter()
+        .copied()
+        .min_by(|a, b| (a.1 - 50.0).abs().total_cmp(&(b.1 - 50.0).abs()))
+        .unwrap();
+    fails(
+        make("medium", &out, "5"),
+        &[
+            "no medium checkpoint within 5",
+            &format!("(step {closest_step})"),
+            &format!("600-row file {closest:.2}"),
+        ],
     );
     assert_eq!(
         std::fs::read_to_string(run.join(recipe::PROBES_FILE)).unwrap(),
-        cache,
-        "the cached probes were used, none made"
+        lines,
+        "nothing was collected"
     );
+    // A tolerance that covers the file's mean keeps it: the same file as that checkpoint's
+    // refused one (the collection is seeded), recorded again.
+    ok(make("medium", &out, "60"));
+    let mean = read(&out).summary().normalized.unwrap().mean;
+    assert_eq!(mean, closest, "{lines}");
+    assert!((mean - 50.0).abs() > 5.0, "{mean}");
 }

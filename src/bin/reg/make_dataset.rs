@@ -90,8 +90,14 @@ fn describe(role: &str, c: &Chosen) -> String {
         .score_mean
         .map_or(String::new(), |s| format!(", score {s:.1}"));
     let probe = c.probe.as_ref().map_or(String::new(), |p| {
+        let file = p.file.as_ref().map_or(String::new(), |f| {
+            format!(
+                " (its {}-row file made before: {:.1} over {} episodes)",
+                f.rows, f.score, f.episodes
+            )
+        });
         format!(
-            "; probe {:.1} over {} episodes, target {:.1} ({}), best of {} checkpoints",
+            "; probe {:.1} over {} episodes{file}, target {:.1} ({}), best of {} checkpoints",
             p.score, p.episodes, p.target, p.source, p.candidates
         )
     });
@@ -254,15 +260,18 @@ fn probe_only(config: &RecipeConfig) -> anyhow::Result<()> {
     let env = reg::envs::registry::resolve(&config.env)
         .with_context(|| format!("--env {}", config.env))?;
     let probes = recipe::probe_candidates(config, env, &run)?;
-    println!("step       eval return   probe score  episodes  checkpoint");
+    println!("step       eval return   probe score  episodes   file score  episodes  checkpoint");
     for p in &probes {
-        let file = if p.eval.checkpoint.is_file() {
+        let checkpoint = if p.eval.checkpoint.is_file() {
             p.eval.checkpoint.display().to_string()
         } else {
             "(gone; cached probe)".into()
         };
+        let file = p.file.as_ref().map_or(format!("{:>22}", "-"), |f| {
+            format!("{:>12.2} {:>9}", f.score, f.episodes)
+        });
         println!(
-            "{:<10} {:>11.1} {:>13.2} {:>9}  {file}",
+            "{:<10} {:>11.1} {:>13.2} {:>9} {file}  {checkpoint}",
             p.eval.step, p.eval.return_mean, p.score, p.episodes
         );
     }
