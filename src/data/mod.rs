@@ -19,6 +19,7 @@ pub mod hdf5io;
 pub mod minari;
 pub mod preprocess;
 mod summary;
+mod target_lock;
 mod training;
 
 pub use error::DataError;

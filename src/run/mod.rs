@@ -240,7 +240,7 @@ impl RunDir {
 
     /// Removes the temporary files an interrupted write left in the directory and its
     /// `record/`: `.<name>.tmp` (checkpoints, logs, record chunks) and `<name>.partial` (HDF5
-    /// files).
+    /// files, and their writers' `<name>.partial.lock`).
     fn remove_stale_temporaries(&self) -> Result<(), RunError> {
         for dir in [self.path.clone(), self.path.join(RECORD_DIR)] {
             let Ok(entries) = std::fs::read_dir(&dir) else {
@@ -248,7 +248,8 @@ impl RunDir {
             };
             for entry in entries.flatten() {
                 let name = entry.file_name().to_string_lossy().into_owned();
-                if (name.starts_with('.') && name.ends_with(".tmp")) || name.ends_with(".partial") {
+                let hdf5_partial = name.ends_with(".partial") || name.ends_with(".partial.lock");
+                if (name.starts_with('.') && name.ends_with(".tmp")) || hdf5_partial {
                     std::fs::remove_file(entry.path()).map_err(io_err(&entry.path()))?;
                 }
             }

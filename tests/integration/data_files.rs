@@ -281,6 +281,54 @@ fn writer_dropped_unfinished_leaves_no_file() {
     assert_eq!(std::fs::read_dir(dir.path()).unwrap().count(), 0);
 }
 
+/// A second writer of the same target is refused and leaves the first one's file whole
+/// (libhdf5 would truncate it, and the first would rename the corrupt file into place); the
+/// `.partial` and `.partial.lock` that a writer that died left are taken over.
+#[test]
+fn a_second_writer_of_one_target_is_refused() {
+    // Every open here, under the guard: a child another test spawns holds none of them.
+    let _g = crate::train_support::hdf5_guard();
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("shared.hdf5");
+    let mut first = DatasetWriter::create(&out).unwrap();
+    first.add_column("rewards", 0, false).unwrap();
+    let rewards: Vec<f32> = (0..50_000).map(|i| i as f32).collect();
+    first.append_f32("rewards", &rewards).unwrap();
+    let err = DatasetWriter::create(&out)
+        .err()
+        .expect("a second writer")
+        .to_string();
+    assert!(
+        err.contains("shared.hdf5: is already being written")
+            && err.contains("shared.hdf5.partial.lock is held by its writer"),
+        "{err}"
+    );
+    first.append_f32("rewards", &[1.0]).unwrap();
+    assert_eq!(first.finish().unwrap(), 50_001);
+    let read = hdf5::File::open(&out).unwrap();
+    let got: Vec<f32> = read.dataset("rewards").unwrap().read_raw().unwrap();
+    assert_eq!(&got[..50_000], &rewards[..]);
+    drop(read);
+
+    let stale = dir.path().join("stale.hdf5");
+    std::fs::write(
+        dir.path().join("stale.hdf5.partial"),
+        b"left by a killed writer",
+    )
+    .unwrap();
+    std::fs::write(dir.path().join("stale.hdf5.partial.lock"), b"").unwrap();
+    let mut w = DatasetWriter::create(&stale).unwrap();
+    w.add_column("rewards", 0, false).unwrap();
+    w.append_f32("rewards", &[3.0]).unwrap();
+    assert_eq!(w.finish().unwrap(), 1);
+    let mut left: Vec<_> = std::fs::read_dir(dir.path())
+        .unwrap()
+        .map(|e| e.unwrap().file_name().into_string().unwrap())
+        .collect();
+    left.sort();
+    assert_eq!(left, ["shared.hdf5", "stale.hdf5"]);
+}
+
 /// libhdf5 opens files inheritable and locks them; reg marks its descriptors close-on-exec, so
 /// a child started while a file is being written holds no descriptor of it (without that, the
 /// child keeps the file locked, and the next open fails with "unable to lock file", until the

@@ -195,6 +195,40 @@ fn conversion_both_ways_keeps_every_array() {
         text(&o)
     );
     assert!(!dir.path().join("am").exists() && !dir.path().join("am.partial").exists());
+
+    // A folder another writer holds (its lock taken as a writer takes it) is refused, both
+    // layouts, and the other writer's temporary folder is left alone.
+    let busy = dir.path().join("busy");
+    std::fs::create_dir_all(dir.path().join("busy.partial/data")).unwrap();
+    let held = std::fs::File::create(dir.path().join("busy.partial.lock")).unwrap();
+    held.lock().unwrap();
+    let o = reg_output(&[
+        "dataset",
+        "convert",
+        d4rl.to_str().unwrap(),
+        busy.to_str().unwrap(),
+    ]);
+    assert!(
+        o.status.code() == Some(1) && text(&o).contains("busy: is already being written"),
+        "{}",
+        text(&o)
+    );
+    assert!(dir.path().join("busy.partial/data").is_dir() && !busy.exists());
+    let busy_d4rl = dir.path().join("busy.hdf5");
+    let held_d4rl = std::fs::File::create(dir.path().join("busy.hdf5.partial.lock")).unwrap();
+    held_d4rl.lock().unwrap();
+    let o = reg_output(&[
+        "dataset",
+        "convert",
+        as_minari.to_str().unwrap(),
+        busy_d4rl.to_str().unwrap(),
+    ]);
+    assert!(
+        o.status.code() == Some(1) && text(&o).contains("busy.hdf5: is already being written"),
+        "{}",
+        text(&o)
+    );
+    assert!(!busy_d4rl.exists());
 }
 
 /// `reg dataset info` and `reg train` take the Minari folder; the run evaluates in Hopper-v5

@@ -2,6 +2,7 @@
 //! chunked + gzip), through a temporary file renamed when complete.
 
 use super::{h5_err, io_err};
+use crate::data::target_lock::TargetLock;
 use crate::data::{DataError, Dataset};
 use hdf5::types::VarLenUnicode;
 use std::collections::BTreeMap;
@@ -34,16 +35,20 @@ struct Column {
 /// Writes a D4RL-layout file block by block, so collection of millions of steps needs no
 /// more memory than one block. The file is written under a temporary name next to the target
 /// and renamed by [`DatasetWriter::finish`]; dropped unfinished, the temporary file is removed.
+/// Two writers of one target are refused rather than sharing the temporary file.
 pub struct DatasetWriter {
     file: Option<hdf5::File>,
     tmp: PathBuf,
     target: PathBuf,
     columns: BTreeMap<String, Column>,
     finished: bool,
+    // Last: released after the drop has removed an unfinished temporary file.
+    _lock: TargetLock,
 }
 
 impl DatasetWriter {
-    /// Starts writing `target` (through `target.partial`).
+    /// Starts writing `target` (through `target.partial`), or fails if another writer holds
+    /// it.
     pub fn create(target: &Path) -> Result<DatasetWriter, DataError> {
         let mut name = target
             .file_name()
@@ -51,6 +56,7 @@ impl DatasetWriter {
             .to_os_string();
         name.push(".partial");
         let tmp = target.with_file_name(name);
+        let lock = TargetLock::take(target, &tmp)?;
         let file = hdf5::File::create(&tmp).map_err(|cause| DataError::Hdf5 {
             file: tmp.clone(),
             key: None,
@@ -63,6 +69,7 @@ impl DatasetWriter {
             target: target.to_path_buf(),
             columns: BTreeMap::new(),
             finished: false,
+            _lock: lock,
         })
     }
 

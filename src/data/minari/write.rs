@@ -2,6 +2,7 @@
 
 use super::{h5, MAIN_DATA, METADATA, WRITTEN_VERSION};
 use crate::data::hdf5io::{h5_err, io_err};
+use crate::data::target_lock::TargetLock;
 use crate::data::{DataError, Dataset};
 use serde_json::{json, Value};
 use std::path::Path;
@@ -68,6 +69,8 @@ pub fn write(out: &Path, d: &Dataset, spec: &WriteSpec) -> Result<usize, DataErr
             .map(|n| n.to_string_lossy())
             .unwrap_or_default()
     ));
+    // Held to the end: a second writer of `out` would remove this one's folder.
+    let _lock = TargetLock::take(out, &tmp)?;
     if tmp.exists() {
         std::fs::remove_dir_all(&tmp).map_err(io_err(&tmp))?;
     }
