@@ -111,7 +111,7 @@ pub(super) fn probe_pick(
         return Err(run_err(
             &best.eval.checkpoint,
             format!(
-                "the closest {role} candidate (step {}, cached {}, target {target:.1}) has no checkpoint file any more; restore it, or delete its lines from {PROBES_FILE} to choose among the others",
+                "the closest {role} candidate (step {}; cached: {}; target {target:.1}) has no checkpoint file any more; restore it, or delete its lines from {PROBES_FILE} to choose among the others",
                 best.eval.step,
                 best.describe()
             ),
