@@ -4,7 +4,7 @@
 //! ([`crate::data::d4rl`]) is taken. Probes are cached in the run's [`PROBES_FILE`], and so
 //! is the mean of every file collected from a pick ([`record_file`]): a candidate whose file
 //! was made competes by that mean from then on, so a file refused once is not collected
-//! again while its probe still looks best.
+//! again while its probe still looks best, and a file accepted once stays the pick.
 
 use super::config::RecipeConfig;
 use super::error::{run_err, RecipeError};
@@ -85,7 +85,9 @@ fn score_target(
 }
 
 /// Probes every candidate checkpoint of `run` and picks the one closest to the `role`'s
-/// target, or fails naming the closest one when none is within the tolerance.
+/// target, or fails naming the closest one when none is within the tolerance. A candidate
+/// whose file was accepted before (its recorded mean within the tolerance) is kept: the
+/// closest of those, when there are any.
 pub(super) fn probe_pick(
     config: &RecipeConfig,
     env: EnvKind,
@@ -100,13 +102,26 @@ pub(super) fn probe_pick(
     }
     let (target, source) = score_target(config, env, role)?;
     let probes = probe_candidates(config, env, run)?;
-    let mut best = &probes[0];
-    for p in &probes[1..] {
-        if (p.ranked_score() - target).abs() < (best.ranked_score() - target).abs() {
+    let off = |p: &Probe| (p.ranked_score() - target).abs();
+    // A file already accepted fixes the pick: making it again, or medium-expert's half, must
+    // give that same file, whatever the probes of checkpoints added since say.
+    let accepted: Vec<&Probe> = probes
+        .iter()
+        .filter(|p| p.file.is_some() && off(p) <= config.tolerance)
+        .collect();
+    let pool: Vec<&Probe> = if accepted.is_empty() {
+        probes.iter().collect()
+    } else {
+        accepted
+    };
+    // The closest; ties go to the earlier step.
+    let mut best = pool[0];
+    for &p in &pool[1..] {
+        if off(p) < off(best) {
             best = p;
         }
     }
-    let distance = (best.ranked_score() - target).abs();
+    let distance = off(best);
     if !best.eval.checkpoint.is_file() {
         return Err(run_err(
             &best.eval.checkpoint,

@@ -1154,3 +1154,75 @@ fn a_file_outside_the_tolerance_is_removed_whatever_its_probe_said() {
     assert_eq!(mean, closest, "{lines}");
     assert!((mean - 50.0).abs() > 5.0, "{mean}");
 }
+
+/// Once a file is accepted, its checkpoint stays the pick, although a probe made since (or
+/// known before) lies closer to the target than the file's own mean: the expert file made
+/// again, or medium-expert's halves, are the files already made.
+#[test]
+fn an_accepted_file_fixes_the_pick() {
+    let dir = tempfile::tempdir().unwrap();
+    let run = dir.path().join("hopper-sac");
+    offline_run(&run, "hopper");
+    write_log(&run, &[(5, 10.0), (10, 20.0), (15, 30.0)]);
+    // Step 5's probe is the closest to 50; its file (about 1 normalized) is accepted under a
+    // tolerance of 60, and is then further from 50 than step 10's probe.
+    let cache: String = [(5, 50.0), (10, 52.0), (15, 47.0)]
+        .iter()
+        .map(|(step, score)| {
+            format!(
+                "{{\"step\":{step},\"probe_steps\":400,\"seed\":2,\"deterministic\":false,\"score\":{score},\"episodes\":20}}\n"
+            )
+        })
+        .collect();
+    std::fs::write(run.join(recipe::PROBES_FILE), &cache).unwrap();
+    let make = |kind: &str, out: &Path| {
+        ok(reg(&[
+            "make-dataset",
+            "--env",
+            "hopper",
+            "--kind",
+            kind,
+            "--select",
+            "d4rl",
+            "--target-score",
+            "50",
+            "--probe-steps",
+            "400",
+            "--seed",
+            "2",
+            "--steps",
+            "600",
+            "--tolerance",
+            "60",
+            "--sac-run",
+            s(&run),
+            "--out",
+            s(out),
+            "--quiet",
+        ]))
+    };
+    let medium = dir.path().join("hopper-medium-v2.hdf5");
+    make("medium", &medium);
+    let m = read(&medium);
+    assert_eq!(meta(&m, "recipe/medium/step"), "5");
+    let mean = m.summary().normalized.unwrap().mean;
+    assert!((mean - 50.0).abs() > (52.0 - 50.0), "{mean}");
+    // Both halves of medium-expert come from step 5 again: it starts with the medium file
+    // (up to that file's last episode end, where the stitching cuts it).
+    let me = dir.path().join("hopper-medium-expert-v2.hdf5");
+    make("medium-expert", &me);
+    let both = read(&me);
+    assert_eq!(meta(&both, "recipe/medium/step"), "5");
+    assert_eq!(meta(&both, "recipe/expert/step"), "5");
+    let w = m.obs_dim;
+    let cut = (0..m.terminals.len())
+        .rev()
+        .find(|&i| m.terminals[i] || m.timeouts.as_ref().is_some_and(|t| t[i]))
+        .unwrap()
+        + 1;
+    assert!(cut > 100, "{cut}");
+    assert!(
+        both.observations[..cut * w] == m.observations[..cut * w],
+        "medium-expert starts with the medium file"
+    );
+}
