@@ -30,8 +30,20 @@ pub struct D4rlStats {
     pub score_min: Option<f64>,
     /// Largest normalized episode return.
     pub score_max: Option<f64>,
+    /// Smallest and largest episode return [S1] (medium-expert: those of its two halves),
+    /// whose difference sets IQL's reward scale, `1000 / (max − min)`.
+    pub return_range: Option<(f64, f64)>,
     /// Where the figures come from (details in docs/DATASETS.md).
     pub source: &'static str,
+}
+
+impl D4rlStats {
+    /// The factor IQL's locomotion preprocessing multiplies this file's rewards by,
+    /// `1000 / (max − min)` of its episode returns ([`crate::data::preprocess`]); the α of the
+    /// paper's Table 2 was chosen against rewards scaled so.
+    pub fn reward_scale(&self) -> Option<f64> {
+        self.return_range.map(|(lo, hi)| 1000.0 / (hi - lo))
+    }
 }
 
 /// Every dataset with published statistics.
@@ -43,6 +55,7 @@ pub const STATS: &[D4rlStats] = &[
         score_mean: 44.32,
         score_min: Some(10.33),
         score_max: Some(99.63),
+        return_range: Some((315.9, 3222.4)),
         source: "S1, S2",
     },
     D4rlStats {
@@ -52,6 +65,7 @@ pub const STATS: &[D4rlStats] = &[
         score_mean: 14.98,
         score_min: Some(0.58),
         score_max: Some(98.73),
+        return_range: Some((-1.4, 3192.9)),
         source: "S1, S2",
     },
     D4rlStats {
@@ -61,6 +75,7 @@ pub const STATS: &[D4rlStats] = &[
         score_mean: 108.51,
         score_min: Some(51.18),
         score_max: Some(116.12),
+        return_range: Some((1645.3, 3759.1)),
         source: "S1, S2",
     },
     D4rlStats {
@@ -70,6 +85,7 @@ pub const STATS: &[D4rlStats] = &[
         score_mean: 64.84,
         score_min: None,
         score_max: None,
+        return_range: Some((315.9, 3759.1)),
         source: "S1 (medium and expert combined), S2",
     },
     D4rlStats {
@@ -79,6 +95,7 @@ pub const STATS: &[D4rlStats] = &[
         score_mean: 62.09,
         score_min: Some(-0.18),
         score_max: Some(92.04),
+        return_range: Some((-6.6, 4226.9)),
         source: "S1, S2",
     },
     D4rlStats {
@@ -88,6 +105,7 @@ pub const STATS: &[D4rlStats] = &[
         score_mean: 14.84,
         score_min: Some(-1.13),
         score_max: Some(89.97),
+        return_range: Some((-50.2, 4132.0)),
         source: "S1, S2",
     },
     D4rlStats {
@@ -97,6 +115,7 @@ pub const STATS: &[D4rlStats] = &[
         score_mean: 107.15,
         score_min: Some(16.59),
         score_max: Some(109.14),
+        return_range: Some((763.4, 5011.7)),
         source: "S1, S2",
     },
     D4rlStats {
@@ -106,6 +125,7 @@ pub const STATS: &[D4rlStats] = &[
         score_mean: 82.67,
         score_min: None,
         score_max: None,
+        return_range: Some((-6.6, 5011.7)),
         source: "S1 (medium and expert combined), S2",
     },
     D4rlStats {
@@ -115,6 +135,7 @@ pub const STATS: &[D4rlStats] = &[
         score_mean: 40.68,
         score_min: Some(-0.24),
         score_max: Some(45.02),
+        return_range: Some((-310.2, 5309.4)),
         source: "S1, S2",
     },
     D4rlStats {
@@ -124,6 +145,7 @@ pub const STATS: &[D4rlStats] = &[
         score_mean: 27.17,
         score_min: Some(-2.89),
         score_max: Some(42.41),
+        return_range: Some((-638.5, 4985.1)),
         source: "S1, S2",
     },
     D4rlStats {
@@ -133,6 +155,7 @@ pub const STATS: &[D4rlStats] = &[
         score_mean: 88.09,
         score_min: Some(18.74),
         score_max: Some(92.89),
+        return_range: Some((2045.8, 11252.0)),
         source: "S1, S2",
     },
     D4rlStats {
@@ -142,6 +165,7 @@ pub const STATS: &[D4rlStats] = &[
         score_mean: 64.39,
         score_min: None,
         score_max: None,
+        return_range: Some((-310.2, 11252.0)),
         source: "S1 (medium and expert combined), S2",
     },
 ];

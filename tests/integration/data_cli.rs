@@ -130,6 +130,24 @@ fn info_prints_fixture_statistics_text_and_json() {
         .as_f64()
         .unwrap();
     assert!((scale - 1000.0 / (hi - lo)).abs() < 1e-9);
+    // Beside it, the scale D4RL's own hopper-medium-v2 gets (returns 315.9..3222.4, S1), and
+    // how many times that this file's is: what Table 2's α means against these rewards.
+    let d4rl = &v["preprocessing"]["d4rl_reward_scale"];
+    assert_eq!(d4rl["dataset"], "hopper-medium-v2");
+    let d4rl_scale = d4rl["reward_scale"].as_f64().unwrap();
+    assert!((d4rl_scale - 1000.0 / (3222.4 - 315.9)).abs() < 1e-12);
+    assert!((d4rl["ratio"].as_f64().unwrap() - scale / d4rl_scale).abs() < 1e-12);
+    let text = String::from_utf8_lossy(
+        &reg(&["dataset", "info", file.to_str().unwrap(), "--preprocess"]).stdout,
+    )
+    .into_owned();
+    assert!(
+        text.contains(&format!(
+            "D4RL's scale  hopper-medium-v2: rewards x 0.344056 (returns 315.9..3222.4); this file's is {:.2} times that",
+            scale / d4rl_scale
+        )),
+        "{text}"
+    );
     // Between the episode mean and the best episode: the longest episode is the best here.
     let per_row = v["return_per_transition_mean"].as_f64().unwrap();
     let mean = v["return_mean"].as_f64().unwrap();

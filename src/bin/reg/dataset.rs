@@ -235,7 +235,11 @@ fn info(
             let n = r.iter().filter(|&&x| (x as f64) < a).count();
             (a, n as f64 / r.len().max(1) as f64)
         });
-        Some((t.preprocessing, t.report, below))
+        // The reward scale D4RL's file of this name gets, which Table 2's α assumes.
+        let d4rl_scale = reg::data::d4rl::stats_for_file(&file)
+            .filter(|_| t.preprocessing == reg::data::Preprocessing::Locomotion)
+            .and_then(|d| Some((d, d.reward_scale()?)));
+        Some((t.preprocessing, t.report, below, d4rl_scale))
     } else {
         drop(d);
         None
@@ -248,11 +252,18 @@ fn info(
         if let Some(d4rl) = reg::data::d4rl::antmaze_stats_for_file(&file) {
             v["d4rl"] = serde_json::to_value(d4rl)?;
         }
-        if let Some((p, r, below)) = &report {
+        if let Some((p, r, below, d4rl_scale)) = &report {
             v["preprocessing"] = serde_json::json!({ "kind": p, "report": r });
             if let Some((a, f)) = below {
                 v["preprocessing"]["rewards_below_alpha"] =
                     serde_json::json!({ "alpha": a, "fraction": f });
+            }
+            if let Some((d, scale)) = d4rl_scale {
+                v["preprocessing"]["d4rl_reward_scale"] = serde_json::json!({
+                    "dataset": d.name,
+                    "reward_scale": scale,
+                    "ratio": r.reward_scale / scale,
+                });
             }
         }
         println!("{}", serde_json::to_string_pretty(&v)?);
@@ -309,11 +320,19 @@ fn info(
     if !s.info_keys.is_empty() {
         println!("infos         {}", s.info_keys.join(", "));
     }
-    if let Some((p, r, below)) = &report {
+    if let Some((p, r, below, d4rl_scale)) = &report {
         println!(
             "preprocess    {p:?}: {} episodes, returns {:.3}..{:.3}, rewards x {:.6} + {}, {} action entries clipped",
             r.episodes, r.return_min, r.return_max, r.reward_scale, r.reward_shift, r.actions_clipped
         );
+        if let Some((d, scale)) = d4rl_scale {
+            let (lo, hi) = d.return_range.unwrap_or_default();
+            let ratio = r.reward_scale / scale;
+            println!(
+                "D4RL's scale  {}: rewards x {scale:.6} (returns {lo:.1}..{hi:.1}); this file's is {ratio:.2} times that, so an alpha acts here as alpha / {ratio:.2} would on D4RL's file",
+                d.name
+            );
+        }
         if let Some((a, f)) = below {
             println!(
                 "below alpha   {:.2} % of transitions have a scaled reward below alpha {a}",
