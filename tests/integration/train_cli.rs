@@ -257,6 +257,45 @@ fn defaults_by_algorithm_and_run_length_land_in_config_json() {
     assert_eq!(bc["eval_every"], 2);
 }
 
+/// A file named as one of D4RL's whose rewards are scaled far from how D4RL's own file is
+/// gets a note from the value-based algorithms (their α and β were set against D4RL's
+/// scaling), none from BC. Random hopper episodes span a few dozen return where D4RL's
+/// hopper-medium-v2 spans 315.9..3222.4.
+#[test]
+fn a_reward_scale_far_from_d4rls_is_noted() {
+    let dir = tempfile::tempdir().unwrap();
+    let data = dir.path().join("hopper-medium-v2.hdf5");
+    std::fs::rename(hopper_random(dir.path()), &data).unwrap();
+    let run = |algo: &str| {
+        let out = dir.path().join(algo);
+        let o = reg(&[
+            "train",
+            "--dataset",
+            data.to_str().unwrap(),
+            "--algo",
+            algo,
+            "--steps",
+            "2",
+            "--eval-episodes",
+            "0",
+            "--quiet",
+            "--out",
+            out.to_str().unwrap(),
+        ]);
+        assert!(o.status.success(), "{}", text(&o));
+        String::from_utf8_lossy(&o.stderr).into_owned()
+    };
+    let note = "times what D4RL's hopper-medium-v2 gets (its episode returns span 315.9..3222.4";
+    for algo in ["reg", "iql"] {
+        let err = run(algo);
+        assert!(
+            err.contains(note) && err.contains("alpha /"),
+            "{algo}: {err}"
+        );
+    }
+    assert!(!run("bc").contains("note:"));
+}
+
 /// The env of a run comes from `--env`, the file name and `metadata/env`; where they disagree
 /// the run does not start (it would get another env's preset or evaluation), unless
 /// `--trust-env` says to take `--env`. Flags the algorithm does not use are refused.
