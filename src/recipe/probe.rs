@@ -2,7 +2,7 @@
 //! collects a short probe with the dataset's settings, and the one whose episodes' mean
 //! normalized return is closest to D4RL's own file of the same name
 //! ([`crate::data::d4rl`]) is taken. Probes are cached in the run's [`PROBES_FILE`], and so
-//! is the mean of every file collected from a pick ([`record_file`]): a candidate whose file
+//! is the mean of every file collected from a pick (`record_file`): a candidate whose file
 //! was made competes by that mean from then on, so a file refused once is not collected
 //! again while its probe still looks best, and a file accepted once stays the pick.
 
