@@ -30,7 +30,7 @@ pub struct D4rlStats {
     pub score_min: Option<f64>,
     /// Largest normalized episode return.
     pub score_max: Option<f64>,
-    /// Smallest and largest episode return [S1] (medium-expert: those of its two halves),
+    /// Smallest and largest episode return (source S1; medium-expert: those of its two halves),
     /// whose difference sets IQL's reward scale, `1000 / (max − min)`.
     pub return_range: Option<(f64, f64)>,
     /// Where the figures come from (details in docs/DATASETS.md).
