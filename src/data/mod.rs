@@ -27,7 +27,8 @@ pub use hdf5io::{prepare_output, read, DatasetWriter, MetaValue, ReadOptions};
 pub use preprocess::Preprocessing;
 pub use summary::{GoalSummary, NormalizedReturns, Summary};
 pub use training::{
-    load_training_data, load_training_data_trusting, resolve_env, training_data_from, TrainingData,
+    load_training_data, load_training_data_trusting, resolve_env, training_data_from,
+    ScaleAgainstD4rl, TrainingData,
 };
 
 use crate::envs::EnvKind;

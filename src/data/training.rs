@@ -26,6 +26,36 @@ pub struct TrainingData {
     pub minari_id: Option<String>,
 }
 
+/// A file's locomotion reward scale beside the one D4RL's file of the same name gets: the
+/// preprocessing divides by each file's episode-return range, and Table 2's α values assume
+/// D4RL's (docs/RESULTS.md, "Halfcheetah: the reward scale").
+#[derive(Debug, Clone, Copy)]
+pub struct ScaleAgainstD4rl {
+    /// D4RL's statistics for the file's name.
+    pub d4rl: &'static super::d4rl::D4rlStats,
+    /// The reward scale D4RL's file gets.
+    pub d4rl_scale: f64,
+    /// This file's scale divided by D4RL's: an α acts here as α / ratio would on D4RL's file.
+    pub ratio: f64,
+}
+
+impl TrainingData {
+    /// How `file`'s reward scale (this data's) compares with D4RL's file of the same name;
+    /// `None` unless the locomotion preprocessing applies and D4RL's return range is known.
+    pub fn scale_against_d4rl(&self, file: &Path) -> Option<ScaleAgainstD4rl> {
+        if self.preprocessing != Preprocessing::Locomotion {
+            return None;
+        }
+        let d4rl = super::d4rl::stats_for_file(file)?;
+        let d4rl_scale = d4rl.reward_scale()?;
+        Some(ScaleAgainstD4rl {
+            d4rl,
+            d4rl_scale,
+            ratio: self.report.reward_scale / d4rl_scale,
+        })
+    }
+}
+
 /// Reads, validates, converts and preprocesses a dataset for training: the env comes from
 /// `env` (a name) or else from the file (name or `metadata/env`).
 pub fn load_training_data(file: &Path, env: Option<&str>) -> Result<TrainingData, DataError> {
@@ -123,4 +153,45 @@ pub fn training_data_from(
         score_reference,
         minari_id,
     })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn data(preprocessing: Preprocessing, reward_scale: f64) -> TrainingData {
+        TrainingData {
+            transitions: Transitions::default(),
+            env: crate::envs::registry::resolve("halfcheetah").unwrap(),
+            preprocessing,
+            report: preprocess::Report {
+                episodes: 1,
+                return_min: 0.0,
+                return_max: 1000.0 / reward_scale,
+                reward_scale,
+                reward_shift: 0.0,
+                actions_clipped: 0,
+            },
+            generated_by: None,
+            score_reference: None,
+            minari_id: None,
+        }
+    }
+
+    #[test]
+    fn the_scale_is_compared_with_d4rls_file_of_the_same_name_only_for_locomotion() {
+        let file = Path::new("data/calibrated/halfcheetah-medium-v2.hdf5");
+        let d4rl = super::super::d4rl::stats_for_file(file).unwrap();
+        let (lo, hi) = d4rl.return_range.unwrap();
+        let s = data(Preprocessing::Locomotion, 2.0 * 1000.0 / (hi - lo))
+            .scale_against_d4rl(file)
+            .expect("a D4RL name and the locomotion preprocessing");
+        assert_eq!(s.d4rl.name, "halfcheetah-medium-v2");
+        assert!((s.ratio - 2.0).abs() < 1e-12, "ratio {}", s.ratio);
+        assert!((s.d4rl_scale - 1000.0 / (hi - lo)).abs() < 1e-12);
+        let none = data(Preprocessing::Locomotion, 1.0);
+        assert!(none.scale_against_d4rl(Path::new("mine.hdf5")).is_none());
+        let antmaze = data(Preprocessing::AntMaze, 1.0);
+        assert!(antmaze.scale_against_d4rl(file).is_none());
+    }
 }

@@ -1033,14 +1033,12 @@ fn d4rl_selection_probes_every_candidate_and_takes_the_closest() {
     );
 }
 
-#[test]
-fn a_file_outside_the_tolerance_is_removed_whatever_its_probe_said() {
-    let dir = tempfile::tempdir().unwrap();
-    let run = dir.path().join("hopper-sac");
-    offline_run(&run, "hopper");
-    write_log(&run, &[(5, 10.0), (10, 20.0), (15, 30.0)]);
-    // Cached probes that promise far more than these tiny policies collect (about 1
-    // normalized): the pick trusts them, the file's own mean does not.
+/// A tiny hopper SAC run (steps 5, 10, 15) whose probes are cached as promising normalized
+/// scores 50, 52 and 47 (400 probe steps, seed 2), far above what its policies collect (about
+/// 1): the cache's text.
+fn probed_run(run: &Path) -> String {
+    offline_run(run, "hopper");
+    write_log(run, &[(5, 10.0), (10, 20.0), (15, 30.0)]);
     let cache: String = [(5, 50.0), (10, 52.0), (15, 47.0)]
         .iter()
         .map(|(step, score)| {
@@ -1050,32 +1048,46 @@ fn a_file_outside_the_tolerance_is_removed_whatever_its_probe_said() {
         })
         .collect();
     std::fs::write(run.join(recipe::PROBES_FILE), &cache).unwrap();
-    let make = |kind: &str, out: &Path, tolerance: &str| {
-        reg(&[
-            "make-dataset",
-            "--env",
-            "hopper",
-            "--kind",
-            kind,
-            "--select",
-            "d4rl",
-            "--target-score",
-            "50",
-            "--probe-steps",
-            "400",
-            "--seed",
-            "2",
-            "--steps",
-            "600",
-            "--tolerance",
-            tolerance,
-            "--sac-run",
-            s(&run),
-            "--out",
-            s(out),
-            "--quiet",
-        ])
-    };
+    cache
+}
+
+/// `make-dataset --select d4rl` of a 600-row `kind` file from [`probed_run`]'s run, aiming at
+/// a normalized 50 with the probes' settings.
+fn make_d4rl(run: &Path, kind: &str, out: &Path, tolerance: &str) -> Output {
+    reg(&[
+        "make-dataset",
+        "--env",
+        "hopper",
+        "--kind",
+        kind,
+        "--select",
+        "d4rl",
+        "--target-score",
+        "50",
+        "--probe-steps",
+        "400",
+        "--seed",
+        "2",
+        "--steps",
+        "600",
+        "--tolerance",
+        tolerance,
+        "--sac-run",
+        s(run),
+        "--out",
+        s(out),
+        "--quiet",
+    ])
+}
+
+#[test]
+fn a_file_outside_the_tolerance_is_removed_whatever_its_probe_said() {
+    let dir = tempfile::tempdir().unwrap();
+    let run = dir.path().join("hopper-sac");
+    // Cached probes that promise far more than these tiny policies collect (about 1
+    // normalized): the pick trusts them, the file's own mean does not.
+    let cache = probed_run(&run);
+    let make = |kind: &str, out: &Path, tolerance: &str| make_d4rl(&run, kind, out, tolerance);
     // Both halves of medium-expert are held to it; nothing is left behind. The medium half
     // comes from step 5 (its probe is the closest).
     let me = dir.path().join("hopper-medium-expert-v2.hdf5");
@@ -1162,45 +1174,10 @@ fn a_file_outside_the_tolerance_is_removed_whatever_its_probe_said() {
 fn an_accepted_file_fixes_the_pick() {
     let dir = tempfile::tempdir().unwrap();
     let run = dir.path().join("hopper-sac");
-    offline_run(&run, "hopper");
-    write_log(&run, &[(5, 10.0), (10, 20.0), (15, 30.0)]);
     // Step 5's probe is the closest to 50; its file (about 1 normalized) is accepted under a
     // tolerance of 60, and is then further from 50 than step 10's probe.
-    let cache: String = [(5, 50.0), (10, 52.0), (15, 47.0)]
-        .iter()
-        .map(|(step, score)| {
-            format!(
-                "{{\"step\":{step},\"probe_steps\":400,\"seed\":2,\"deterministic\":false,\"score\":{score},\"episodes\":20}}\n"
-            )
-        })
-        .collect();
-    std::fs::write(run.join(recipe::PROBES_FILE), &cache).unwrap();
-    let make = |kind: &str, out: &Path| {
-        ok(reg(&[
-            "make-dataset",
-            "--env",
-            "hopper",
-            "--kind",
-            kind,
-            "--select",
-            "d4rl",
-            "--target-score",
-            "50",
-            "--probe-steps",
-            "400",
-            "--seed",
-            "2",
-            "--steps",
-            "600",
-            "--tolerance",
-            "60",
-            "--sac-run",
-            s(&run),
-            "--out",
-            s(out),
-            "--quiet",
-        ]))
-    };
+    probed_run(&run);
+    let make = |kind: &str, out: &Path| ok(make_d4rl(&run, kind, out, "60"));
     let medium = dir.path().join("hopper-medium-v2.hdf5");
     make("medium", &medium);
     let m = read(&medium);

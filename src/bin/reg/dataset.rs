@@ -236,9 +236,7 @@ fn info(
             (a, n as f64 / r.len().max(1) as f64)
         });
         // The reward scale D4RL's file of this name gets, which Table 2's α assumes.
-        let d4rl_scale = reg::data::d4rl::stats_for_file(&file)
-            .filter(|_| t.preprocessing == reg::data::Preprocessing::Locomotion)
-            .and_then(|d| Some((d, d.reward_scale()?)));
+        let d4rl_scale = t.scale_against_d4rl(&file);
         Some((t.preprocessing, t.report, below, d4rl_scale))
     } else {
         drop(d);
@@ -258,11 +256,11 @@ fn info(
                 v["preprocessing"]["rewards_below_alpha"] =
                     serde_json::json!({ "alpha": a, "fraction": f });
             }
-            if let Some((d, scale)) = d4rl_scale {
+            if let Some(d) = d4rl_scale {
                 v["preprocessing"]["d4rl_reward_scale"] = serde_json::json!({
-                    "dataset": d.name,
-                    "reward_scale": scale,
-                    "ratio": r.reward_scale / scale,
+                    "dataset": d.d4rl.name,
+                    "reward_scale": d.d4rl_scale,
+                    "ratio": d.ratio,
                 });
             }
         }
@@ -325,12 +323,11 @@ fn info(
             "preprocess    {p:?}: {} episodes, returns {:.3}..{:.3}, rewards x {:.6} + {}, {} action entries clipped",
             r.episodes, r.return_min, r.return_max, r.reward_scale, r.reward_shift, r.actions_clipped
         );
-        if let Some((d, scale)) = d4rl_scale {
-            let (lo, hi) = d.return_range.unwrap_or_default();
-            let ratio = r.reward_scale / scale;
+        if let Some(d) = d4rl_scale {
+            let (lo, hi) = d.d4rl.return_range.unwrap_or_default();
             println!(
-                "D4RL's scale  {}: rewards x {scale:.6} (returns {lo:.1}..{hi:.1}); this file's is {ratio:.2} times that, so an alpha acts here as alpha / {ratio:.2} would on D4RL's file",
-                d.name
+                "D4RL's scale  {}: rewards x {:.6} (returns {lo:.1}..{hi:.1}); this file's is {:.2} times that, so an alpha acts here as alpha / {:.2} would on D4RL's file",
+                d.d4rl.name, d.d4rl_scale, d.ratio, d.ratio
             );
         }
         if let Some((a, f)) = below {

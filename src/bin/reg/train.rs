@@ -259,22 +259,17 @@ pub(crate) fn print_final_eval(r: &reg::eval::EvalReport) {
 /// the presets' α (and IQL's β) were set against D4RL's scaling, and act on this file as if
 /// divided by the ratio (seen: the calibrated halfcheetah-medium-v2, 11.08, docs/RESULTS.md).
 fn scale_note(file: &std::path::Path, data: &reg::data::TrainingData) {
-    if data.preprocessing != reg::data::Preprocessing::Locomotion {
-        return;
-    }
-    let Some(d) = reg::data::d4rl::stats_for_file(file) else {
+    let Some(s) = data.scale_against_d4rl(file) else {
         return;
     };
-    let (Some(scale), Some((lo, hi))) = (d.reward_scale(), d.return_range) else {
-        return;
-    };
-    let r = &data.report;
-    let ratio = r.reward_scale / scale;
+    let ratio = s.ratio;
     if (1.0 / 1.5..=1.5).contains(&ratio) {
         return;
     }
+    let r = &data.report;
+    let (lo, hi) = s.d4rl.return_range.unwrap_or_default();
     eprintln!(
         "reg train: note: rewards scaled x {:.4}, {ratio:.2} times what D4RL's {} gets (its episode returns span {lo:.1}..{hi:.1}, this file's {:.1}..{:.1}): a preset's alpha acts here as alpha / {ratio:.2} would on D4RL's file",
-        r.reward_scale, d.name, r.return_min, r.return_max
+        r.reward_scale, s.d4rl.name, r.return_min, r.return_max
     );
 }
