@@ -2,6 +2,7 @@
 //! paper's per-dataset presets (Table 2).
 
 use super::AlgoError;
+use crate::data::RewardScale;
 use serde::{Deserialize, Serialize};
 
 /// Which algorithm the trainer runs.
@@ -175,6 +176,10 @@ pub struct TrainConfig {
     /// env.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub score_reference: Option<[f64; 2]>,
+    /// The factor locomotion rewards are scaled by: the file's own rule (the default, and
+    /// what a config.json without the key means), D4RL's file's, or a number.
+    #[serde(default)]
+    pub reward_scale: RewardScale,
 }
 
 /// The D4RL name of a dataset file or name: normalised as the env registry reads names
@@ -274,6 +279,7 @@ impl TrainConfig {
             log_every: 1000,
             checkpoint_every: 100_000,
             score_reference: None,
+            reward_scale: RewardScale::default(),
         }
     }
 
@@ -336,6 +342,7 @@ impl TrainConfig {
         if self.log_every == 0 {
             return bad("log interval must be at least 1");
         }
+        self.reward_scale.check().map_err(AlgoError::Config)?;
         Ok(())
     }
 

@@ -24,7 +24,7 @@ mod training;
 
 pub use error::DataError;
 pub use hdf5io::{prepare_output, read, DatasetWriter, MetaValue, ReadOptions};
-pub use preprocess::Preprocessing;
+pub use preprocess::{Preprocessing, RewardScale, ScaleRule};
 pub use summary::{GoalSummary, NormalizedReturns, Summary};
 pub use training::{
     load_training_data, load_training_data_trusting, resolve_env, training_data_from,

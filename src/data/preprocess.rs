@@ -8,7 +8,7 @@
 
 use super::{episode_returns, Transitions};
 use crate::envs::EnvKind;
-use serde::Serialize;
+use serde::{Deserialize, Serialize};
 use std::ops::Range;
 
 /// IQL's action clip bound, `1 − 1e-5`.
@@ -21,6 +21,82 @@ pub enum Preprocessing {
     Locomotion,
     /// AntMaze: reward shift `r − 1`.
     AntMaze,
+}
+
+/// Which factor scales locomotion rewards (`reg train --reward-scale`, config.json's
+/// `reward_scale`): IQL's rule on the file's own returns, D4RL's file's factor, or a number.
+///
+/// Table 2's α values assume D4RL's files, whose return ranges a generated file may not share
+/// (the calibrated halfcheetah-medium-v2 spans 4,488-4,995 against D4RL's −310-5,309, so its
+/// own rule scales by 11 times D4RL's): `d4rl` trains on the scale the paper's α was set for.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(untagged)]
+pub enum RewardScale {
+    /// `"file"` or `"d4rl"`.
+    Rule(ScaleRule),
+    /// Rewards multiplied by this factor.
+    Factor(f64),
+}
+
+/// The named [`RewardScale`]s.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum ScaleRule {
+    /// `1000 / (max − min)` of this file's episode returns (IQL's rule; the default).
+    File,
+    /// The factor D4RL's file of the same name gets under that rule
+    /// ([`super::d4rl::D4rlStats::reward_scale`]).
+    D4rl,
+}
+
+impl Default for RewardScale {
+    fn default() -> RewardScale {
+        RewardScale::Rule(ScaleRule::File)
+    }
+}
+
+impl RewardScale {
+    /// Whether this is the default, the file's own rule.
+    pub fn is_file(&self) -> bool {
+        *self == RewardScale::default()
+    }
+
+    /// A factor must be a positive finite number.
+    pub fn check(&self) -> Result<(), String> {
+        match *self {
+            RewardScale::Factor(f) if !(f.is_finite() && f > 0.0) => Err(format!(
+                "reward_scale {f}: expected \"file\", \"d4rl\" or a positive number"
+            )),
+            _ => Ok(()),
+        }
+    }
+}
+
+impl std::fmt::Display for RewardScale {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            RewardScale::Rule(ScaleRule::File) => write!(f, "file"),
+            RewardScale::Rule(ScaleRule::D4rl) => write!(f, "d4rl"),
+            RewardScale::Factor(x) => write!(f, "{x}"),
+        }
+    }
+}
+
+impl std::str::FromStr for RewardScale {
+    type Err = String;
+
+    fn from_str(s: &str) -> Result<RewardScale, String> {
+        let scale =
+            match s {
+                "file" => RewardScale::Rule(ScaleRule::File),
+                "d4rl" => RewardScale::Rule(ScaleRule::D4rl),
+                _ => RewardScale::Factor(s.parse().map_err(|_| {
+                    format!("{s:?}: expected \"file\", \"d4rl\" or a positive number")
+                })?),
+            };
+        scale.check()?;
+        Ok(scale)
+    }
 }
 
 /// What [`Preprocessing::apply`] did.

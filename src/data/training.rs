@@ -2,7 +2,8 @@
 //! transitions and preprocessed.
 
 use super::{
-    minari, preprocess, same_env, DataError, Dataset, Preprocessing, ReadOptions, Transitions,
+    minari, preprocess, same_env, DataError, Dataset, Preprocessing, ReadOptions, RewardScale,
+    ScaleRule, Transitions,
 };
 use crate::envs::EnvKind;
 use std::path::Path;
@@ -53,6 +54,43 @@ impl TrainingData {
             d4rl_scale,
             ratio: self.report.reward_scale / d4rl_scale,
         })
+    }
+
+    /// Rescales the rewards of `file` (this data's) from the file's own rule to `scale`
+    /// (a no-op for [`RewardScale`]'s default), and the report with them. Refused where the
+    /// rewards are not scaled (AntMaze's `r − 1`) and, for `d4rl`, where D4RL's scale for
+    /// the file's name is unknown.
+    pub fn apply_reward_scale(&mut self, file: &Path, scale: RewardScale) -> Result<(), DataError> {
+        let bad = |what: String| Err(DataError::Invalid(format!("reward_scale {scale}: {what}")));
+        if scale.is_file() {
+            return Ok(());
+        }
+        scale.check().map_err(DataError::Invalid)?;
+        if self.preprocessing != Preprocessing::Locomotion {
+            return bad(format!(
+                "{}: AntMaze rewards are shifted (r - 1), not scaled; only \"file\" applies",
+                file.display()
+            ));
+        }
+        let target = match scale {
+            RewardScale::Factor(f) => f,
+            RewardScale::Rule(ScaleRule::D4rl) => match self.scale_against_d4rl(file) {
+                Some(s) => s.d4rl_scale,
+                None => {
+                    return bad(format!(
+                        "{}: not the name of a D4RL locomotion file whose return range is known ({{hopper,walker2d,halfcheetah}}-{{medium,medium-replay,expert,medium-expert}}-v2); give the factor as a number instead",
+                        file.display()
+                    ))
+                }
+            },
+            RewardScale::Rule(ScaleRule::File) => unreachable!("returned above"),
+        };
+        let by = target / self.report.reward_scale;
+        for r in &mut self.transitions.rewards {
+            *r = (*r as f64 * by) as f32;
+        }
+        self.report.reward_scale = target;
+        Ok(())
     }
 }
 
@@ -193,5 +231,41 @@ mod tests {
         assert!(none.scale_against_d4rl(Path::new("mine.hdf5")).is_none());
         let antmaze = data(Preprocessing::AntMaze, 1.0);
         assert!(antmaze.scale_against_d4rl(file).is_none());
+    }
+
+    #[test]
+    fn rewards_are_rescaled_to_d4rls_factor_or_a_given_one() {
+        let file = Path::new("halfcheetah-medium-v2.hdf5");
+        let d4rl = super::super::d4rl::stats_for_file(file)
+            .unwrap()
+            .reward_scale()
+            .unwrap();
+        let mut d = data(Preprocessing::Locomotion, 2.0);
+        d.transitions.rewards = vec![2.0, -4.0, 0.5];
+        d.apply_reward_scale(file, RewardScale::default()).unwrap();
+        assert_eq!(d.transitions.rewards, [2.0, -4.0, 0.5]);
+        d.apply_reward_scale(file, "d4rl".parse().unwrap()).unwrap();
+        assert_eq!(d.report.reward_scale, d4rl);
+        for (r, raw) in d.transitions.rewards.iter().zip([1.0, -2.0, 0.25]) {
+            assert!(((*r as f64) - raw * d4rl).abs() < 1e-6, "{r}");
+        }
+        d.apply_reward_scale(file, RewardScale::Factor(3.0))
+            .unwrap();
+        for (r, raw) in d.transitions.rewards.iter().zip([1.0, -2.0, 0.25]) {
+            assert!(((*r as f64) - raw * 3.0).abs() < 1e-6, "{r}");
+        }
+        let unknown = d.apply_reward_scale(Path::new("mine.hdf5"), "d4rl".parse().unwrap());
+        assert!(unknown.unwrap_err().to_string().contains("mine.hdf5"));
+        let mut antmaze = data(Preprocessing::AntMaze, 1.0);
+        let e = antmaze.apply_reward_scale(file, RewardScale::Factor(2.0));
+        assert!(e.unwrap_err().to_string().contains("AntMaze"));
+        for bad in ["0", "-1", "nan", "inf", "D4RL", ""] {
+            assert!(bad.parse::<RewardScale>().is_err(), "{bad}");
+        }
+        let json = |s: RewardScale| serde_json::to_string(&s).unwrap();
+        assert_eq!(json("d4rl".parse().unwrap()), "\"d4rl\"");
+        assert_eq!(json(RewardScale::Factor(0.5)), "0.5");
+        let back: RewardScale = serde_json::from_str("\"file\"").unwrap();
+        assert!(back.is_file());
     }
 }

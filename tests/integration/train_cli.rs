@@ -296,6 +296,94 @@ fn a_reward_scale_far_from_d4rls_is_noted() {
     assert!(!run("bc").contains("note:"));
 }
 
+/// `--reward-scale d4rl` trains on the factor D4RL's file of the same name gets: the same
+/// run as that factor given as a number, another one than the file's own rule; it is kept in
+/// config.json, a resume may not change it, and a name D4RL's statistics do not know is
+/// refused, naming the flag and the file.
+#[test]
+fn the_reward_scale_can_be_d4rls_or_a_number() {
+    let dir = tempfile::tempdir().unwrap();
+    let data = dir.path().join("hopper-medium-v2.hdf5");
+    std::fs::rename(hopper_random(dir.path()), &data).unwrap();
+    let train = |dataset: &Path, out: &str, extra: &[&str]| {
+        let out = dir.path().join(out);
+        let mut args = vec![
+            "train",
+            "--dataset",
+            dataset.to_str().unwrap(),
+            "--steps",
+            "3",
+            "--log-every",
+            "1",
+            "--eval-episodes",
+            "0",
+            "--quiet",
+            "--out",
+            out.to_str().unwrap(),
+        ];
+        args.extend_from_slice(extra);
+        (reg(&args), out)
+    };
+    let losses = |run: &Path| -> Vec<(f64, f64)> {
+        std::fs::read_to_string(run.join("log.jsonl"))
+            .unwrap()
+            .lines()
+            .map(|l| serde_json::from_str::<serde_json::Value>(l).unwrap())
+            .filter(|v| v["kind"] == "train")
+            .map(|v| {
+                let f = |k: &str| v[k].as_f64().unwrap();
+                (f("critic_loss"), f("value_loss"))
+            })
+            .collect()
+    };
+    let d4rl = reg::data::d4rl::stats("hopper-medium-v2")
+        .and_then(|s| s.reward_scale())
+        .unwrap()
+        .to_string();
+    let (o, file_run) = train(&data, "file", &[]);
+    assert!(o.status.success(), "{}", text(&o));
+    let (o, d4rl_run) = train(&data, "d4rl", &["--reward-scale", "d4rl"]);
+    assert!(o.status.success(), "{}", text(&o));
+    assert!(text(&o).contains("--reward-scale d4rl"), "{}", text(&o));
+    let (o, number_run) = train(&data, "number", &["--reward-scale", &d4rl]);
+    assert!(o.status.success(), "{}", text(&o));
+    assert_eq!(losses(&d4rl_run).len(), 3);
+    assert_eq!(losses(&d4rl_run), losses(&number_run));
+    assert_ne!(losses(&d4rl_run), losses(&file_run));
+    let config: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(d4rl_run.join("config.json")).unwrap())
+            .unwrap();
+    assert_eq!(config["reward_scale"], "d4rl");
+    let config: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(file_run.join("config.json")).unwrap())
+            .unwrap();
+    assert_eq!(config["reward_scale"], "file");
+
+    let (o, _) = train(&data, "d4rl", &["--resume", "--reward-scale", "2"]);
+    assert!(!o.status.success());
+    assert!(text(&o).contains("reward_scale"), "{}", text(&o));
+    let mine = dir.path().join("mine.hdf5");
+    std::fs::copy(&data, &mine).unwrap();
+    let (o, out) = train(
+        &mine,
+        "mine",
+        &["--env", "hopper", "--algo", "bc", "--reward-scale", "d4rl"],
+    );
+    assert!(!o.status.success());
+    for needle in ["--reward-scale", "mine.hdf5", "give the factor as a number"] {
+        assert!(text(&o).contains(needle), "{needle}: {}", text(&o));
+    }
+    assert!(!out.join("config.json").exists());
+    for bad in ["0", "-2", "D4RL"] {
+        let (o, _) = train(&data, "bad", &["--reward-scale", bad]);
+        assert!(!o.status.success(), "{bad}");
+        assert!(text(&o).contains("--reward-scale"), "{bad}: {}", text(&o));
+    }
+    let (o, _) = train(&data, "bad", &["--set", "reward_scale=-1"]);
+    assert!(!o.status.success());
+    assert!(text(&o).contains("reward_scale -1"), "{}", text(&o));
+}
+
 /// The env of a run comes from `--env`, the file name and `metadata/env`; where they disagree
 /// the run does not start (it would get another env's preset or evaluation), unless
 /// `--trust-env` says to take `--env`. Flags the algorithm does not use are refused.

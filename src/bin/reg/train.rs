@@ -52,6 +52,11 @@ pub struct Args {
     /// Write ckpt_<step>.safetensors every K steps [default: 100000]; 0 = only final.
     #[arg(long)]
     checkpoint_every: Option<usize>,
+    /// Locomotion reward scale: `file` (1000 / the file's episode-return range, IQL's rule),
+    /// `d4rl` (the factor D4RL's file of the same name gets, which Table 2's alpha assumes)
+    /// or a positive number [default: file].
+    #[arg(long, value_name = "file|d4rl|FACTOR", allow_negative_numbers = true)]
+    reward_scale: Option<reg::data::RewardScale>,
     /// Continue the run in --out from its newest checkpoint.
     #[arg(long)]
     resume: bool,
@@ -110,6 +115,9 @@ impl Args {
         if let Some(v) = self.algo {
             c.algo = v;
         }
+        if let Some(v) = self.reward_scale {
+            c.reward_scale = v;
+        }
     }
 }
 
@@ -135,7 +143,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         overrides.push_assignment(a).map_err(anyhow::Error::msg)?;
     }
     let given = |key: &str| overrides.get(key).and_then(|v| v.as_f64());
-    let data =
+    let mut data =
         reg::data::load_training_data_trusting(&args.dataset, args.env.as_deref(), args.trust_env)
             .with_context(|| format!("loading dataset {}", args.dataset.display()))?;
     let env = data.env.name().to_string();
@@ -179,6 +187,8 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             config.env
         );
     }
+    data.apply_reward_scale(&args.dataset, config.reward_scale)
+        .context("--reward-scale (config.json's reward_scale)")?;
     // What each algorithm's own settings are: REG's α and λ, IQL's expectile and β.
     let settings = match config.algo {
         Algo::Reg => format!("alpha {} lambda {}, ", config.alpha, config.lambda),
@@ -196,7 +206,12 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         config.batch_size,
         args.out.display()
     );
-    if config.algo != Algo::Bc {
+    if !config.reward_scale.is_file() {
+        eprintln!(
+            "reg train: rewards scaled x {:.6} (--reward-scale {}) instead of the file's own rule",
+            data.report.reward_scale, config.reward_scale
+        );
+    } else if config.algo != Algo::Bc {
         scale_note(&args.dataset, &data);
     }
     let opts = TrainOptions {
@@ -269,7 +284,7 @@ fn scale_note(file: &std::path::Path, data: &reg::data::TrainingData) {
     let r = &data.report;
     let (lo, hi) = s.d4rl.return_range.unwrap_or_default();
     eprintln!(
-        "reg train: note: rewards scaled x {:.4}, {ratio:.2} times what D4RL's {} gets (its episode returns span {lo:.1}..{hi:.1}, this file's {:.1}..{:.1}): a preset's alpha acts here as alpha / {ratio:.2} would on D4RL's file",
+        "reg train: note: rewards scaled x {:.4}, {ratio:.2} times what D4RL's {} gets (its episode returns span {lo:.1}..{hi:.1}, this file's {:.1}..{:.1}): a preset's alpha acts here as alpha / {ratio:.2} would on D4RL's file (--reward-scale d4rl trains on D4RL's scale)",
         r.reward_scale, s.d4rl.name, r.return_min, r.return_max
     );
 }
