@@ -183,6 +183,46 @@ fn info_prints_fixture_statistics_text_and_json() {
     let below = &v["preprocessing"]["rewards_below_alpha"];
     assert_eq!(below["alpha"], 2.5);
     assert!((below["fraction"].as_f64().unwrap() - count(2.5)).abs() < 1e-12);
+    // `--reward-scale d4rl`, as `reg train` takes it: the rewards at D4RL's factor, compared
+    // with α there (the ratio to D4RL's then 1).
+    let o = reg(&[
+        "dataset",
+        "info",
+        file.to_str().unwrap(),
+        "--json",
+        "--preprocess",
+        "--reward-scale",
+        "d4rl",
+    ]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let v: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    let p = &v["preprocessing"];
+    assert_eq!(p["report"]["reward_scale"].as_f64().unwrap(), d4rl_scale);
+    assert!((p["d4rl_reward_scale"]["ratio"].as_f64().unwrap() - 1.0).abs() < 1e-12);
+    let at_d4rl = raw
+        .transitions
+        .rewards
+        .iter()
+        .filter(|&&x| (x as f64) * d4rl_scale / scale < 0.8)
+        .count() as f64
+        / raw.transitions.rewards.len() as f64;
+    let fraction = p["rewards_below_alpha"]["fraction"].as_f64().unwrap();
+    assert!((fraction - at_d4rl).abs() < 0.01, "{fraction} {at_d4rl}");
+    assert_ne!(
+        fraction,
+        count(0.8),
+        "the fixture tells the two scales apart"
+    );
+    let o = reg(&[
+        "dataset",
+        "info",
+        file.to_str().unwrap(),
+        "--preprocess",
+        "--reward-scale",
+        "-3",
+    ]);
+    assert!(!o.status.success());
+    assert!(stderr(&o).contains("--reward-scale"), "{}", stderr(&o));
 }
 
 #[test]

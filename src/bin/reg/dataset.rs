@@ -32,6 +32,10 @@ enum Command {
         /// 2's for the dataset's name, where it has one).
         #[arg(long, requires = "preprocess")]
         alpha: Option<f64>,
+        /// With --preprocess: the reward scale, as `reg train --reward-scale` takes it
+        /// (file, d4rl or a number) [default: file].
+        #[arg(long, requires = "preprocess", allow_negative_numbers = true)]
+        reward_scale: Option<reg::data::RewardScale>,
     },
     /// Convert between D4RL's layout (one .hdf5 file) and Minari's (a dataset folder with
     /// data/main_data.hdf5 and data/metadata.json), either way: the input's layout is read
@@ -77,7 +81,8 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             env,
             preprocess,
             alpha,
-        } => info(file, json, env, preprocess, alpha),
+            reward_scale,
+        } => info(file, json, env, preprocess, alpha, reward_scale),
         Command::Concat { a, b, out, force } => concat(a, b, out, force),
         Command::Convert {
             input,
@@ -197,6 +202,7 @@ fn info(
     env: Option<String>,
     preprocess: bool,
     alpha: Option<f64>,
+    reward_scale: Option<reg::data::RewardScale>,
 ) -> anyhow::Result<()> {
     if let Some(a) = alpha.filter(|a| !a.is_finite()) {
         anyhow::bail!("--alpha {a}: expected a finite number");
@@ -226,7 +232,9 @@ fn info(
     let report = if preprocess {
         let name = kind.map(|k| k.name());
         // The summary is taken; the arrays are handed to the trainer's path as they are.
-        let t = reg::data::training_data_from(d, name, true)?;
+        let mut t = reg::data::training_data_from(d, name, true)?;
+        t.apply_reward_scale(&file, reward_scale.unwrap_or_default())
+            .context("--reward-scale")?;
         // Where Q barely depends on the action, V sits about α below Q, so a step worth r
         // that continues is worth about (r − γα)/(1 − γ) and one that ends the episode r:
         // ending wins wherever r < α (docs/RESULTS.md, the α analysis).
