@@ -170,30 +170,20 @@ fn info_prints_fixture_statistics_text_and_json() {
         count(0.8) > 0.0 && count(0.8) < 1.0,
         "the fixture tells the two apart"
     );
-    let o = reg(&[
-        "dataset",
-        "info",
-        file.to_str().unwrap(),
-        "--json",
-        "--preprocess",
-        "--alpha",
-        "2.5",
-    ]);
+    // `dataset info FILE --preprocess EXTRA...`.
+    let preprocess = |extra: &[&str]| {
+        let mut args = vec!["dataset", "info", file.to_str().unwrap(), "--preprocess"];
+        args.extend_from_slice(extra);
+        reg(&args)
+    };
+    let o = preprocess(&["--json", "--alpha", "2.5"]);
     let v: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
     let below = &v["preprocessing"]["rewards_below_alpha"];
     assert_eq!(below["alpha"], 2.5);
     assert!((below["fraction"].as_f64().unwrap() - count(2.5)).abs() < 1e-12);
     // `--reward-scale d4rl`, as `reg train` takes it: the rewards at D4RL's factor, compared
     // with α there (the ratio to D4RL's then 1).
-    let o = reg(&[
-        "dataset",
-        "info",
-        file.to_str().unwrap(),
-        "--json",
-        "--preprocess",
-        "--reward-scale",
-        "d4rl",
-    ]);
+    let o = preprocess(&["--json", "--reward-scale", "d4rl"]);
     assert!(o.status.success(), "{}", stderr(&o));
     let v: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
     let p = &v["preprocessing"];
@@ -213,14 +203,7 @@ fn info_prints_fixture_statistics_text_and_json() {
         count(0.8),
         "the fixture tells the two scales apart"
     );
-    let o = reg(&[
-        "dataset",
-        "info",
-        file.to_str().unwrap(),
-        "--preprocess",
-        "--reward-scale",
-        "-3",
-    ]);
+    let o = preprocess(&["--reward-scale", "-3"]);
     assert!(!o.status.success());
     assert!(stderr(&o).contains("--reward-scale"), "{}", stderr(&o));
 }
