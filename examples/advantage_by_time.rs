@@ -20,7 +20,7 @@ use reg::algo::inspect::{
 };
 use reg::data::preprocess::Preprocessing;
 use reg::data::{Dataset, ReadOptions};
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 
 fn table(groups: &[GroupStats]) {
     println!("| group | data share | weight share | ratio | reward | return-to-go | Q | V | Q − V | w > 0 |");
@@ -57,9 +57,22 @@ fn main() -> anyhow::Result<()> {
     let kind = d
         .env_kind()
         .with_context(|| format!("{data}: cannot tell the env from its name or metadata/env"))?;
-    // The transitions exactly as `reg train` sees them (rewards scaled).
+    // The transitions exactly as `reg train` saw them (rewards scaled, at the run's
+    // `reward_scale`).
     let (mut tr, episodes) = d.into_transitions();
-    Preprocessing::for_env(kind).apply(&mut tr, &episodes)?;
+    let preprocessing = Preprocessing::for_env(kind);
+    let report = preprocessing.apply(&mut tr, &episodes)?;
+    let mut scaled = reg::data::TrainingData {
+        transitions: tr,
+        env: kind,
+        preprocessing,
+        report,
+        generated_by: None,
+        score_reference: None,
+        minari_id: None,
+    };
+    scaled.apply_reward_scale(Path::new(data), ck.learner.config.reward_scale)?;
+    let tr = scaled.transitions;
     let rows = critic_rows(&ck.learner, &tr, &episodes)?;
     let falls = episodes
         .iter()
