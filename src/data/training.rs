@@ -3,7 +3,7 @@
 
 use super::{
     minari, preprocess, same_env, DataError, Dataset, Preprocessing, ReadOptions, RewardScale,
-    ScaleRule, Transitions,
+    Transitions,
 };
 use crate::envs::EnvKind;
 use std::path::Path;
@@ -74,16 +74,14 @@ impl TrainingData {
         }
         let target = match scale {
             RewardScale::Factor(f) => f,
-            RewardScale::Rule(ScaleRule::D4rl) => match self.scale_against_d4rl(file) {
+            // `d4rl` (`file` returned above).
+            RewardScale::Rule(_) => match self.scale_against_d4rl(file) {
                 Some(s) => s.d4rl_scale,
-                None => {
-                    return bad(format!(
-                        "{}: not the name of a D4RL locomotion file whose return range is known ({{hopper,walker2d,halfcheetah}}-{{medium,medium-replay,expert,medium-expert}}-v2); give the factor as a number instead",
-                        file.display()
-                    ))
-                }
+                None => return bad(format!(
+                    "{}: not the name of a D4RL locomotion file whose return range is known ({{hopper,walker2d,halfcheetah}}-{{medium,medium-replay,expert,medium-expert}}-v2); give the factor as a number instead",
+                    file.display()
+                )),
             },
-            RewardScale::Rule(ScaleRule::File) => unreachable!("returned above"),
         };
         let by = target / self.report.reward_scale;
         for r in &mut self.transitions.rewards {

@@ -18,6 +18,19 @@ fn text(o: &Output) -> String {
     )
 }
 
+/// `reg train --dataset DATASET --quiet --out OUT ARGS...`.
+fn train_quietly(dataset: &Path, out: &Path, args: &[&str]) -> Output {
+    let head = [
+        "train",
+        "--dataset",
+        dataset.to_str().unwrap(),
+        "--quiet",
+        "--out",
+        out.to_str().unwrap(),
+    ];
+    reg(&[&head[..], args].concat())
+}
+
 fn hopper_random(dir: &Path) -> std::path::PathBuf {
     let path = dir.join("hopper-random-v2.hdf5");
     let mut env = reg::envs::make("hopper").unwrap();
@@ -216,24 +229,11 @@ fn defaults_by_algorithm_and_run_length_land_in_config_json() {
     let config_of = |algo: &str, extra: &[&str]| -> serde_json::Value {
         let out = dir.path().join(algo);
         let args = [
-            &[
-                "train",
-                "--dataset",
-                data.to_str().unwrap(),
-                "--algo",
-                algo,
-                "--steps",
-                "4",
-                "--eval-episodes",
-                "1",
-                "--quiet",
-                "--out",
-                out.to_str().unwrap(),
-            ][..],
+            &["--algo", algo, "--steps", "4", "--eval-episodes", "1"][..],
             extra,
         ]
         .concat();
-        let o = reg(&args);
+        let o = train_quietly(&data, &out, &args);
         assert!(o.status.success(), "{}", text(&o));
         serde_json::from_str(&std::fs::read_to_string(out.join("config.json")).unwrap()).unwrap()
     };
@@ -268,20 +268,11 @@ fn a_reward_scale_far_from_d4rls_is_noted() {
     std::fs::rename(hopper_random(dir.path()), &data).unwrap();
     let run = |algo: &str| {
         let out = dir.path().join(algo);
-        let o = reg(&[
-            "train",
-            "--dataset",
-            data.to_str().unwrap(),
-            "--algo",
-            algo,
-            "--steps",
-            "2",
-            "--eval-episodes",
-            "0",
-            "--quiet",
-            "--out",
-            out.to_str().unwrap(),
-        ]);
+        let o = train_quietly(
+            &data,
+            &out,
+            &["--algo", algo, "--steps", "2", "--eval-episodes", "0"],
+        );
         assert!(o.status.success(), "{}", text(&o));
         String::from_utf8_lossy(&o.stderr).into_owned()
     };
@@ -307,22 +298,11 @@ fn the_reward_scale_can_be_d4rls_or_a_number() {
     std::fs::rename(hopper_random(dir.path()), &data).unwrap();
     let train = |dataset: &Path, out: &str, extra: &[&str]| {
         let out = dir.path().join(out);
-        let mut args = vec![
-            "train",
-            "--dataset",
-            dataset.to_str().unwrap(),
-            "--steps",
-            "3",
-            "--log-every",
-            "1",
-            "--eval-episodes",
-            "0",
-            "--quiet",
-            "--out",
-            out.to_str().unwrap(),
-        ];
-        args.extend_from_slice(extra);
-        (reg(&args), out)
+        let head = ["--steps", "3", "--log-every", "1", "--eval-episodes", "0"];
+        (
+            train_quietly(dataset, &out, &[&head[..], extra].concat()),
+            out,
+        )
     };
     let losses = |run: &Path| -> Vec<(f64, f64)> {
         std::fs::read_to_string(run.join("log.jsonl"))
@@ -350,14 +330,8 @@ fn the_reward_scale_can_be_d4rls_or_a_number() {
     assert_eq!(losses(&d4rl_run).len(), 3);
     assert_eq!(losses(&d4rl_run), losses(&number_run));
     assert_ne!(losses(&d4rl_run), losses(&file_run));
-    let config: serde_json::Value =
-        serde_json::from_str(&std::fs::read_to_string(d4rl_run.join("config.json")).unwrap())
-            .unwrap();
-    assert_eq!(config["reward_scale"], "d4rl");
-    let config: serde_json::Value =
-        serde_json::from_str(&std::fs::read_to_string(file_run.join("config.json")).unwrap())
-            .unwrap();
-    assert_eq!(config["reward_scale"], "file");
+    assert_eq!(config_json(&d4rl_run)["reward_scale"], "d4rl");
+    assert_eq!(config_json(&file_run)["reward_scale"], "file");
 
     let (o, _) = train(&data, "d4rl", &["--resume", "--reward-scale", "2"]);
     assert!(!o.status.success());
@@ -396,23 +370,8 @@ fn a_dataset_whose_env_is_in_doubt_is_refused() {
     std::fs::copy(&hopper, &misnamed).unwrap();
     let train = |dataset: &Path, extra: &[&str], out: &str| {
         let out = dir.path().join(out);
-        let args = [
-            &[
-                "train",
-                "--dataset",
-                dataset.to_str().unwrap(),
-                "--steps",
-                "2",
-                "--eval-episodes",
-                "0",
-                "--quiet",
-                "--out",
-                out.to_str().unwrap(),
-            ][..],
-            extra,
-        ]
-        .concat();
-        reg(&args)
+        let head = ["--steps", "2", "--eval-episodes", "0"];
+        train_quietly(dataset, &out, &[&head[..], extra].concat())
     };
     let o = train(&misnamed, &[], "a");
     assert!(!o.status.success());
@@ -480,23 +439,8 @@ fn size_flags_beyond_sense_are_refused() {
     ];
     for (i, (flags, expect)) in cases.iter().enumerate() {
         let out = dir.path().join(format!("run{i}"));
-        let args = [
-            &[
-                "train",
-                "--dataset",
-                data,
-                "--algo",
-                "bc",
-                "--steps",
-                "2",
-                "--quiet",
-                "--out",
-                out.to_str().unwrap(),
-            ][..],
-            flags,
-        ]
-        .concat();
-        let o = reg(&args);
+        let args = [&["--algo", "bc", "--steps", "2"][..], flags].concat();
+        let o = train_quietly(Path::new(data), &out, &args);
         assert!(!o.status.success(), "{flags:?} succeeded");
         assert!(text(&o).contains(expect), "{flags:?}: {}", text(&o));
         assert!(!text(&o).contains("panicked"), "{}", text(&o));
@@ -516,25 +460,11 @@ fn every_hyperparameter_is_settable_by_its_config_key() {
     let data = data.to_str().unwrap();
     let train = |out: &str, extra: &[&str]| {
         let out = dir.path().join(out);
-        let args = [
-            &[
-                "train",
-                "--dataset",
-                data,
-                "--steps",
-                "2",
-                "--batch",
-                "16",
-                "--eval-episodes",
-                "0",
-                "--quiet",
-                "--out",
-                out.to_str().unwrap(),
-            ][..],
-            extra,
-        ]
-        .concat();
-        (reg(&args), out)
+        let head = ["--steps", "2", "--batch", "16", "--eval-episodes", "0"];
+        (
+            train_quietly(Path::new(data), &out, &[&head[..], extra].concat()),
+            out,
+        )
     };
     let toml = dir.path().join("iql.toml");
     std::fs::write(
