@@ -82,6 +82,17 @@ pub struct Table {
     pub data: Vec<f32>,
 }
 
+impl Table {
+    /// The table of an HDF5 array of `shape` (N,) or (N, width) holding `data`.
+    pub(crate) fn from_shape(data: Vec<f32>, shape: &[usize]) -> Table {
+        Table {
+            width: shape.get(1).copied().unwrap_or(1),
+            one_d: shape.len() == 1,
+            data,
+        }
+    }
+}
+
 /// One D4RL-layout file in memory: the raw rows, each array held once as f32.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Dataset {
@@ -142,6 +153,36 @@ impl Dataset {
             return minari::read(file, meta.is_file().then_some(meta.as_path()), opts);
         }
         hdf5io::read(file, opts)
+    }
+
+    /// Loads `infos/<name>` into [`Dataset::infos`] where the file has it and the read left
+    /// it on disk, without reading the rest of the file again (`reg dataset info` needs an
+    /// AntMaze file's qpos only once it knows the env). A Minari dataset is read again whole,
+    /// its infos being per episode.
+    pub fn load_info(&mut self, name: &str) -> Result<(), DataError> {
+        let key = format!("infos/{name}");
+        if self.infos.contains_key(name) || !self.info_keys.contains(&key) {
+            return Ok(());
+        }
+        let table = if minari::is_minari_file(&hdf5io::open(&self.path)?) {
+            Dataset::read(&self.path, ReadOptions { infos: true })?
+                .infos
+                .remove(name)
+        } else {
+            hdf5io::read_info(&self.path, name)?
+        };
+        if let Some(t) = table {
+            let rows = t.data.len() / t.width.max(1);
+            if rows != self.len() {
+                return Err(DataError::Invalid(format!(
+                    "{}: {key} has {rows} rows, the dataset read from it {}",
+                    self.path.display(),
+                    self.len()
+                )));
+            }
+            self.infos.insert(name.to_string(), t);
+        }
+        Ok(())
     }
 
     /// Minari's `dataset_id`: a Minari dataset's own, or the one `reg dataset convert` kept

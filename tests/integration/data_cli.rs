@@ -625,6 +625,32 @@ fn outputs_are_never_overwritten_silently() {
     );
 }
 
+/// The flip count reads infos/qpos after a read that left the infos on disk: an ant turned
+/// over (quaternion (0, 1, 0, 0)) at row 10 of the fixture, before its first reward at row
+/// 50, is counted.
+#[test]
+fn info_counts_an_antmaze_episode_whose_ant_turned_over() {
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("antmaze-umaze-v2.hdf5");
+    std::fs::copy(fixture("antmaze_umaze-v2.hdf5"), &path).unwrap();
+    {
+        let _g = hdf5_guard();
+        let f = hdf5::File::open_rw(&path).unwrap();
+        let ds = f.dataset("infos/qpos").unwrap();
+        let mut qpos: Array2<f64> = ds.read_2d().unwrap();
+        for (j, q) in [0.0, 1.0, 0.0, 0.0].into_iter().enumerate() {
+            qpos[[10, 3 + j]] = q;
+        }
+        ds.write(&qpos).unwrap();
+        f.close().unwrap();
+    }
+    let o = reg(&["dataset", "info", path.to_str().unwrap()]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let out = String::from_utf8_lossy(&o.stdout);
+    let line = "1 (50.0 %) with the ant upside down at some step (infos/qpos), 1 of them before reaching the goal";
+    assert!(out.contains(line), "{line:?} missing in:\n{out}");
+}
+
 /// Writes `metadata/env = value` into the file at `path`.
 fn set_metadata_env(path: &Path, value: &str) {
     let _g = hdf5_guard();

@@ -163,6 +163,25 @@ fn antmaze_fixture_float_terminals_no_next_observations() {
     assert!(td.report.actions_clipped > 0); // the fixture's actions reach ±1
 }
 
+#[test]
+fn one_info_loads_after_a_read_without_infos() {
+    let path = fixture("antmaze_umaze-v2.hdf5");
+    let whole = Dataset::read(&path, ReadOptions { infos: true }).unwrap();
+    let mut d = Dataset::read(&path, ReadOptions::default()).unwrap();
+    assert!(d.infos.is_empty() && d.info_keys.contains(&"infos/qpos".to_string()));
+    d.load_info("qpos").unwrap();
+    assert_eq!(d.infos.keys().collect::<Vec<_>>(), ["qpos"]);
+    assert_eq!(d.infos["qpos"], whole.infos["qpos"]);
+    // A name the file lacks leaves the dataset as it was.
+    d.load_info("no_such_info").unwrap();
+    assert_eq!(d.infos.len(), 1);
+    // A dataset whose rows differ from its file's (cut after reading) is refused.
+    let mut cut = Dataset::read(&path, ReadOptions::default()).unwrap();
+    cut.rewards.truncate(10);
+    let err = cut.load_info("goal").unwrap_err().to_string();
+    assert!(err.contains("infos/goal has 400 rows"), "{err}");
+}
+
 /// A hand-made table: obs[i] = [i, -i], act[i] = [i / 10], r[i] = i.
 fn hand_made(terminals: &[usize], timeouts: &[usize], n: usize) -> Dataset {
     Dataset {

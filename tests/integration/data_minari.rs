@@ -92,6 +92,17 @@ fn a_minari_dataset_reads_as_minari_reads_it() {
     }
     assert_eq!(start, d.len());
     assert_eq!(d.episodes().len(), episodes.len());
+    // One info loaded later is the one the whole read gives.
+    let mut bare = {
+        let _g = hdf5_guard();
+        Dataset::read(&tiny(), ReadOptions::default()).unwrap()
+    };
+    assert!(bare.infos.is_empty());
+    {
+        let _g = hdf5_guard();
+        bare.load_info("x_position").unwrap();
+    }
+    assert_eq!(bare.infos["x_position"], d.infos["x_position"]);
     // The folder, its data/ folder and its main_data.hdf5 are the same dataset.
     for path in [tiny().join("data"), tiny().join("data/main_data.hdf5")] {
         let other = read(&path);

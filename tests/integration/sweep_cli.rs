@@ -756,6 +756,44 @@ fn the_locomotion_study_spec_expands_to_its_48_runs() {
     }
 }
 
+/// Every spec in studies/ is one `scripts/queue` may start hours into a session: each must
+/// expand to its datasets × algorithms × seeds, its overrides accepted.
+#[test]
+fn every_committed_study_spec_expands_to_its_grid() {
+    let studies = Path::new(env!("CARGO_MANIFEST_DIR")).join("studies");
+    let mut checked = 0;
+    for entry in std::fs::read_dir(&studies).unwrap() {
+        let path = entry.unwrap().path();
+        if path.extension().is_none_or(|e| e != "toml") {
+            continue;
+        }
+        let text = std::fs::read_to_string(&path).unwrap();
+        let spec: toml::Table = text.parse().unwrap();
+        let list = |key: &str| spec[key].as_array().unwrap().clone();
+        let (datasets, seeds, algos) = (list("datasets"), list("seeds"), list("algos"));
+        let tmp = tempfile::tempdir().unwrap();
+        let dir = tmp.path();
+        std::fs::write(dir.join("spec.toml"), &text).unwrap();
+        for d in &datasets {
+            let file = dir.join(d.as_str().unwrap());
+            std::fs::create_dir_all(file.parent().unwrap()).unwrap();
+            std::fs::write(file, b"").unwrap();
+        }
+        let o = reg(dir, &["sweep", "spec.toml", "--dry-run"]);
+        assert!(o.status.success(), "{}: {}", path.display(), stderr(&o));
+        let text = stdout(&o);
+        let commands = text.lines().filter(|l| !l.starts_with('#')).count();
+        assert_eq!(
+            commands,
+            datasets.len() * seeds.len() * algos.len(),
+            "{}: {text}",
+            path.display()
+        );
+        checked += 1;
+    }
+    assert!(checked >= 10, "{checked} specs in {}", studies.display());
+}
+
 #[test]
 fn filters_run_part_of_a_grid_whose_other_data_do_not_exist_yet() {
     let tmp = tempfile::tempdir().unwrap();

@@ -225,14 +225,9 @@ fn info(
     };
     let spec = kind.map(|k| (k.name(), k.spec().obs_dim, k.spec().act_dim));
     d.validate(spec)?;
-    if matches!(kind, Some(reg::envs::EnvKind::AntMaze(..)))
-        && d.info_keys.iter().any(|k| k == "infos/qpos")
-    {
-        // The summary counts the episodes in which the ant turned over from infos/qpos,
-        // which the first read left on disk.
-        let metadata = std::mem::take(&mut d.metadata);
-        d = Dataset::read(&file, ReadOptions { infos: true })?;
-        d.metadata = metadata;
+    if matches!(kind, Some(reg::envs::EnvKind::AntMaze(..))) {
+        // The summary counts the episodes in which the ant turned over from infos/qpos.
+        d.load_info("qpos")?;
     }
     let mut s = d.summary();
     if let Some(k) = kind {

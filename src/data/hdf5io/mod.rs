@@ -10,7 +10,7 @@
 mod read;
 mod write;
 
-pub use read::{open, read, ReadOptions};
+pub use read::{open, read, read_info, ReadOptions};
 // The reading primitives Minari's reader shares.
 pub(super) use read::{
     bad, dataset, descriptor, matrix_shape, read_flags, read_floats, read_numeric, vector_len,

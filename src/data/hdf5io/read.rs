@@ -324,12 +324,7 @@ pub fn read(file: &Path, opts: ReadOptions) -> Result<Dataset, DataError> {
         info_keys.push(key.clone());
         if opts.infos {
             let (data, shape) = read_numeric(&ds, file, &key)?;
-            let table = Table {
-                width: shape.get(1).copied().unwrap_or(1),
-                one_d: shape.len() == 1,
-                data,
-            };
-            infos.insert(name, table);
+            infos.insert(name, Table::from_shape(data, &shape));
         }
     }
     let metadata = read_metadata(&f, file)?;
@@ -347,6 +342,19 @@ pub fn read(file: &Path, opts: ReadOptions) -> Result<Dataset, DataError> {
         infos,
         metadata,
     })
+}
+
+/// The one array `infos/<name>` of a D4RL-layout file (`None` where the file has none), for a
+/// caller that read the rest without infos.
+pub fn read_info(file: &Path, name: &str) -> Result<Option<Table>, DataError> {
+    let f = open(file)?;
+    let key = format!("infos/{name}");
+    if !f.link_exists("infos") || !f.link_exists(&key) {
+        return Ok(None);
+    }
+    let ds = f.dataset(&key).map_err(damaged(file, &key))?;
+    let (data, shape) = read_numeric(&ds, file, &key)?;
+    Ok(Some(Table::from_shape(data, &shape)))
 }
 
 /// Every dataset under `metadata/`, keyed by its path: strings and numeric scalars as their
