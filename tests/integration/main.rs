@@ -5,6 +5,7 @@
 
 mod common;
 mod recipe_support;
+mod sweep_support;
 mod train_support;
 
 mod algo_determinism;
@@ -16,6 +17,7 @@ mod algo_sac;
 mod data_cli;
 mod data_files;
 mod data_hostile;
+mod data_malformed;
 mod data_minari;
 mod envs_antmaze;
 mod envs_gymnasium;
@@ -29,6 +31,7 @@ mod recipe_d4rl_selection;
 mod recipe_locomotion;
 mod sweep_cli;
 mod sweep_keep_checkpoints;
+mod sweep_spec;
 mod train_checkpoint;
 mod train_cli;
 mod train_device;
