@@ -74,9 +74,8 @@ impl Dataset {
         let qpos = self.infos.get("qpos").filter(|q| q.width >= 7);
         let upside_down = |i: usize| {
             qpos.is_some_and(|q| {
-                let (x, y) = (q.data[i * q.width + 4], q.data[i * q.width + 5]);
-                // The z component of the torso's up axis.
-                1.0 - 2.0 * (x * x + y * y) < 0.0
+                let w = &q.data[i * q.width + 3..i * q.width + 7];
+                crate::envs::up_axis_z([w[0], w[1], w[2], w[3]].map(f64::from)) < 0.0
             })
         };
         let (mut episodes, mut reaching_goal, mut steps_to_goal) = (0, 0, 0);

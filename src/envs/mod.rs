@@ -269,6 +269,13 @@ impl<T: Task> TaskEnv<T> {
     }
 }
 
+/// The z component of the up axis of a body oriented by the unit quaternion `(w, x, y, z)`;
+/// below zero the body is upside down. An ant's torso: `qpos[3..7]`, its free joint's
+/// orientation ([`EnvKind::is_ant`]).
+pub fn up_axis_z([_, x, y, _]: [f64; 4]) -> f64 {
+    1.0 - 2.0 * (x * x + y * y)
+}
+
 /// `NormalizedBoxEnv`: maps an action in [-1, 1] onto `[lb, ub]` and clips it there, as
 /// `lb + (a + 1) · 0.5 · (ub − lb)` evaluated literally.
 pub fn scale_action(action: &[f64], ctrl_range: &[[f64; 2]], ctrl: &mut [f64]) {

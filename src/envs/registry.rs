@@ -37,6 +37,18 @@ impl EnvKind {
         }
     }
 
+    /// An ant, whose torso hangs on a free joint (`qpos[3..7]` its orientation): Ant, AntMaze's
+    /// and antgoal's.
+    pub fn is_ant(self) -> bool {
+        matches!(
+            self,
+            EnvKind::Locomotion(Robot::Ant)
+                | EnvKind::LocomotionV5(Robot::Ant)
+                | EnvKind::AntMaze(..)
+                | EnvKind::AntGoal
+        )
+    }
+
     /// The env's widths and episode rules, without compiling its model (tests compare them
     /// with the built env's).
     pub fn spec(self) -> super::EnvSpec {

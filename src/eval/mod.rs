@@ -79,6 +79,10 @@ pub struct Episode {
     pub terminated: bool,
     /// D4RL normalized score ×100 (None for envs without reference returns).
     pub score: Option<f64>,
+    /// For an ant ([`envs::EnvKind::is_ant`]): whether its torso lay upside down at some
+    /// step, where it can no longer walk (AntMaze has no termination for it).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub upside_down: Option<bool>,
     /// What the episode went through, for plots (`reg-eval --plot`).
     #[serde(skip)]
     pub trace: Trace,
@@ -95,13 +99,24 @@ pub struct Trace {
     pub rewards: Vec<f64>,
     /// The episode's goal (AntMaze).
     pub goal: Option<[f64; 2]>,
+    /// For an ant: the z component of its torso's up axis ([`envs::up_axis_z`]) at every
+    /// point; empty for the other robots.
+    pub up_z: Vec<f64>,
 }
 
 impl Trace {
-    fn record(&mut self, env: &dyn Env) {
+    fn record(&mut self, env: &dyn Env, ant: bool) {
         let q = env.qpos();
         self.positions
             .push([q[0], q.get(1).copied().unwrap_or(0.0)]);
+        if ant {
+            self.up_z.push(envs::up_axis_z([q[3], q[4], q[5], q[6]]));
+        }
+    }
+
+    /// For an ant, whether it lay upside down at some point.
+    pub fn upside_down(&self) -> Option<bool> {
+        (!self.up_z.is_empty()).then(|| self.up_z.iter().any(|&z| z < 0.0))
     }
 }
 
@@ -120,6 +135,8 @@ pub struct EvalReport {
     pub score_mean: Option<f64>,
     /// Standard deviation of the normalized scores.
     pub score_std: Option<f64>,
+    /// For an ant: the episodes in which it lay upside down at some step.
+    pub upside_down: Option<usize>,
 }
 
 /// Mean and population standard deviation.
@@ -195,6 +212,7 @@ pub fn evaluate_with(
                 length,
                 terminated,
                 score,
+                upside_down: trace.upside_down(),
                 trace,
             })
         })
@@ -209,13 +227,15 @@ pub fn evaluate_with(
         }
         None => (None, None),
     };
+    let flips: Option<Vec<bool>> = episodes.iter().map(|e| e.upside_down).collect();
     Ok(EvalReport {
         env: env.to_string(),
-        episodes,
         return_mean,
         return_std,
         score_mean,
         score_std,
+        upside_down: flips.map(|f| f.iter().filter(|&&d| d).count()),
+        episodes,
     })
 }
 
@@ -226,11 +246,12 @@ pub fn rollout(
     seed: u64,
 ) -> Result<(f64, usize, bool, Trace), EnvError> {
     let mut obs = env.reset(Some(seed))?;
+    let ant = envs::registry::resolve(&env.spec().name).is_ok_and(|k| k.is_ant());
     let mut trace = Trace {
         goal: env.goal(),
         ..Trace::default()
     };
-    trace.record(env);
+    trace.record(env, ant);
     let mut ret = 0.0;
     let mut length = 0;
     loop {
@@ -242,7 +263,7 @@ pub fn rollout(
         let step = env.step(&action)?;
         ret += step.reward;
         length += 1;
-        trace.record(env);
+        trace.record(env, ant);
         trace.rewards.push(step.reward);
         if step.terminated || step.truncated {
             return Ok((ret, length, step.terminated, trace));

@@ -316,3 +316,86 @@ fn a_failed_rollout_is_reported_once_with_the_checkpoint() {
     let chain = format!("{:#}", anyhow::Error::from(algo));
     assert_eq!(chain.matches("action entry 0 is NaN").count(), 1, "{chain}");
 }
+
+/// An env whose every reset lays the ant on its back, to see the evaluation count it.
+struct OnItsBack(Box<dyn reg::envs::Env>);
+
+impl reg::envs::Env for OnItsBack {
+    fn spec(&self) -> &reg::envs::EnvSpec {
+        self.0.spec()
+    }
+    fn reset(&mut self, seed: Option<u64>) -> Result<Vec<f64>, reg::envs::EnvError> {
+        self.0.reset(seed)?;
+        let mut qpos = self.0.qpos().to_vec();
+        qpos[3..7].copy_from_slice(&[0.0, 1.0, 0.0, 0.0]); // half a turn about x
+        let qvel = self.0.qvel().to_vec();
+        self.0.set_state(&qpos, &qvel)
+    }
+    fn step(&mut self, action: &[f64]) -> Result<reg::envs::Step, reg::envs::EnvError> {
+        self.0.step(action)
+    }
+    fn set_state(&mut self, qpos: &[f64], qvel: &[f64]) -> Result<Vec<f64>, reg::envs::EnvError> {
+        self.0.set_state(qpos, qvel)
+    }
+    fn qpos(&self) -> &[f64] {
+        self.0.qpos()
+    }
+    fn qvel(&self) -> &[f64] {
+        self.0.qvel()
+    }
+    fn dt(&self) -> f64 {
+        self.0.dt()
+    }
+    fn elapsed_steps(&self) -> usize {
+        self.0.elapsed_steps()
+    }
+    fn physics(&self) -> &reg::envs::Physics {
+        self.0.physics()
+    }
+    fn goal(&self) -> Option<[f64; 2]> {
+        self.0.goal()
+    }
+}
+
+/// An ant's evaluation says in which episodes it lay upside down (AntMaze does not end them);
+/// other robots' say nothing.
+#[test]
+fn an_ant_on_its_back_is_counted_and_other_robots_are_not_asked() {
+    use reg::eval::evaluate_with;
+    let still = reg::policy::RandomPolicy::new(29, 8); // its deterministic action is 0
+    let opts = EvalOptions {
+        episodes: 2,
+        seed: 3,
+        goal: None,
+        reference: None,
+    };
+    let upright = || reg::envs::make("antmaze-umaze");
+    let report = evaluate_with("antmaze-umaze", &upright, &still, &opts).unwrap();
+    assert_eq!(report.upside_down, Some(0));
+    for e in &report.episodes {
+        assert_eq!((e.upside_down, e.length), (Some(false), 700));
+        assert_eq!(e.trace.up_z.len(), e.length + 1);
+        assert!(e.trace.up_z[0] > 0.9, "{}", e.trace.up_z[0]); // reset noise tilts it a little
+    }
+    let on_back = || {
+        reg::envs::make("antmaze-umaze").map(|e| Box::new(OnItsBack(e)) as Box<dyn reg::envs::Env>)
+    };
+    let report = evaluate_with("antmaze-umaze", &on_back, &still, &opts).unwrap();
+    assert_eq!(report.upside_down, Some(2));
+    for e in &report.episodes {
+        assert_eq!(e.upside_down, Some(true));
+        assert_eq!(e.trace.up_z[0], -1.0);
+        assert_eq!(serde_json::to_value(e).unwrap()["upside_down"], true);
+    }
+
+    let hopper = reg::policy::RandomPolicy::new(11, 3);
+    let make = || reg::envs::make("hopper");
+    let report = evaluate_with("hopper", &make, &hopper, &opts).unwrap();
+    assert_eq!(report.upside_down, None);
+    let e = &report.episodes[0];
+    assert!(e.upside_down.is_none() && e.trace.up_z.is_empty());
+    assert!(serde_json::to_value(e)
+        .unwrap()
+        .get("upside_down")
+        .is_none());
+}

@@ -77,6 +77,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             "return_std": report.return_std,
             "score_mean": report.score_mean,
             "score_std": report.score_std,
+            "upside_down": report.upside_down,
         });
         println!("{v}");
         return Ok(());
@@ -96,6 +97,12 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     );
     if let (Some(m), Some(s)) = (report.score_mean, report.score_std) {
         println!("normalized score {m:.2} ± {s:.2}");
+    }
+    if let Some(n) = report.upside_down {
+        println!(
+            "upside down at some step in {n} of {} episodes",
+            report.episodes.len()
+        );
     }
     Ok(())
 }
