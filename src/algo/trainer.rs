@@ -107,6 +107,7 @@ pub fn eval_record(step: usize, r: &EvalReport) -> EvalRecord {
             .collect(),
         returns: r.episodes.iter().map(|e| e.ret).collect(),
         lengths: r.episodes.iter().map(|e| e.length as u64).collect(),
+        upside_down: r.upside_down.map(|n| n as u64),
     }
 }
 

@@ -149,6 +149,10 @@ pub struct EvalRecord {
     pub returns: Vec<f64>,
     /// Per-episode lengths.
     pub lengths: Vec<u64>,
+    /// For an ant: the episodes in which it lay upside down at some step (absent for the
+    /// other robots, and in logs written before reg recorded it).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub upside_down: Option<u64>,
 }
 
 /// One `"kind":"episode"` line: a training episode of `reg sac` that ended at `step`.
@@ -285,6 +289,7 @@ pub fn parse(path: &Path, text: &str) -> Result<RunLog, LogError> {
                     .into_iter()
                     .map(|v| v as u64)
                     .collect(),
+                upside_down: fields.opt("upside_down").map_err(err)?.map(|v| v as u64),
             }),
             _ => {} // other kinds (e.g. a future "info" line)
         }

@@ -586,3 +586,38 @@ fn an_antmaze_file_s_pieces_are_not_called_episodes() {
     );
     assert!(!err.contains("episodes)"), "{err}");
 }
+
+/// An AntMaze run's evaluation lines count the episodes whose ant lay upside down; a hopper
+/// run's have no such key.
+#[test]
+fn antmaze_evaluations_log_the_upside_down_episodes() {
+    let dir = tempfile::tempdir().unwrap();
+    let args = [
+        "--algo",
+        "bc",
+        "--steps",
+        "2",
+        "--batch-size",
+        "64",
+        "--eval-every",
+        "2",
+        "--eval-episodes",
+        "2",
+    ];
+    let runs = [
+        (crate::common::fixture_path("antmaze_umaze-v2.hdf5"), true),
+        (crate::common::fixture_path("hopper_medium-v2.hdf5"), false),
+    ];
+    for (data, ant) in runs {
+        let out = dir.path().join(if ant { "ant" } else { "hopper" });
+        let o = train_quietly(&data, &out, &args);
+        assert!(o.status.success(), "{}", text(&o));
+        let log = reg::run::log::read(&out.join("log.jsonl")).unwrap();
+        let last = log.eval.last().expect("an evaluation at step 2");
+        assert_eq!(last.step, 2);
+        match last.upside_down {
+            Some(n) => assert!(ant && n <= 2, "{n}"),
+            None => assert!(!ant, "no upside_down on the AntMaze run's eval line"),
+        }
+    }
+}
