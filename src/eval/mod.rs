@@ -227,14 +227,16 @@ pub fn evaluate_with(
         }
         None => (None, None),
     };
-    let flips: Option<Vec<bool>> = episodes.iter().map(|e| e.upside_down).collect();
     Ok(EvalReport {
         env: env.to_string(),
         return_mean,
         return_std,
         score_mean,
         score_std,
-        upside_down: flips.map(|f| f.iter().filter(|&&d| d).count()),
+        upside_down: episodes
+            .iter()
+            .map(|e| e.upside_down.map(usize::from))
+            .sum(),
         episodes,
     })
 }
