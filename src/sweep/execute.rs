@@ -66,6 +66,8 @@ pub enum Event<'a> {
         /// Its summary.
         summary: &'a RunSummary,
     },
+    /// A run another `reg sweep` holds (its `train.log` is locked) was left to it.
+    Busy(&'a SweepRun),
     /// A run failed.
     Failed(&'a RunFailure),
 }
@@ -77,6 +79,8 @@ pub struct SweepOutcome {
     pub skipped: usize,
     /// Runs finished now.
     pub finished: usize,
+    /// Runs left to the other `reg sweep` that is running them (`dataset/label/seedS`).
+    pub busy: Vec<String>,
     /// Runs that failed.
     pub failed: Vec<RunFailure>,
 }
@@ -88,13 +92,27 @@ fn tail(path: &Path, n: usize) -> String {
     lines[lines.len().saturating_sub(n)..].join("\n")
 }
 
+/// Why [`execute`] did not bring a run to its summary.
+enum NotDone {
+    /// Another `reg sweep` is running it: not a failure of this one.
+    Busy,
+    /// It failed.
+    Failed(RunFailure),
+}
+
+impl From<RunFailure> for NotDone {
+    fn from(f: RunFailure) -> Self {
+        NotDone::Failed(f)
+    }
+}
+
 /// Brings one run to its summary: runs `reg train` (fresh or `--resume`) unless only the
 /// summary is missing. `announce` gets the state found once the run is locked.
 fn execute(
     run: &SweepRun,
     opts: &SweepOptions,
     announce: impl FnOnce(&RunState),
-) -> Result<RunSummary, RunFailure> {
+) -> Result<RunSummary, NotDone> {
     let fail = |exit_code, message: String| RunFailure {
         index: run.index,
         name: run.name(),
@@ -113,10 +131,8 @@ fn execute(
     // stdout is this file), so it lasts as long as `reg train` runs.
     match log.try_lock() {
         Ok(()) => {}
-        Err(std::fs::TryLockError::WouldBlock) => {
-            return Err(fail(None, "another reg sweep is running it".into()))
-        }
-        Err(std::fs::TryLockError::Error(e)) => return Err(io_fail(e)),
+        Err(std::fs::TryLockError::WouldBlock) => return Err(NotDone::Busy),
+        Err(std::fs::TryLockError::Error(e)) => return Err(io_fail(e).into()),
     }
     // Found again under the lock: another sweep may have finished it meanwhile.
     let state = run.state().map_err(|e| fail(None, format!("{e:#}")))?;
@@ -124,17 +140,21 @@ fn execute(
     let mut command = run.command(&opts.program);
     match &state {
         RunState::Done => {
-            return RunSummary::read(&run.summary_path()).map_err(|e| fail(None, format!("{e:#}")))
+            return RunSummary::read(&run.summary_path())
+                .map_err(|e| fail(None, format!("{e:#}")).into())
         }
         RunState::Finished => {
-            return write_summary(run, command, None).map_err(|e| fail(None, format!("{e:#}")))
+            return write_summary(run, command, None)
+                .map_err(|e| fail(None, format!("{e:#}")).into())
         }
         RunState::Resume { .. } => command.push("--resume".into()),
         RunState::Fresh => {
             // What a run that never reached its first checkpoint left behind.
             for stale in [LOG_FILE, CONFIG_FILE] {
                 match std::fs::remove_file(run.dir.join(stale)) {
-                    Err(e) if e.kind() != std::io::ErrorKind::NotFound => return Err(io_fail(e)),
+                    Err(e) if e.kind() != std::io::ErrorKind::NotFound => {
+                        return Err(io_fail(e).into())
+                    }
                     _ => {}
                 }
             }
@@ -161,14 +181,15 @@ fn execute(
             Some(_) => "reg train failed".to_string(),
             None => format!("reg train was stopped ({status})"),
         };
-        return Err(fail(status.code(), message));
+        return Err(fail(status.code(), message).into());
     }
-    write_summary(run, command, Some(wall)).map_err(|e| fail(None, format!("{e:#}")))
+    write_summary(run, command, Some(wall)).map_err(|e| fail(None, format!("{e:#}")).into())
 }
 
 /// Runs every run of `runs` that is not finished, `opts.workers` at a time, each as a
 /// `reg train` subprocess with its output in `train.log`, and writes their summaries. A
-/// failed run is reported through `on_event` and in the outcome; the others go on.
+/// failed run, or one another `reg sweep` is running, is reported through `on_event` and in
+/// the outcome; the others go on.
 pub fn run_sweep(
     runs: &[SweepRun],
     opts: &SweepOptions,
@@ -203,22 +224,25 @@ pub fn run_sweep(
                 });
                 match &result {
                     Ok(summary) => on_event(Event::Finished { run, summary }),
-                    Err(failure) => on_event(Event::Failed(failure)),
+                    Err(NotDone::Busy) => on_event(Event::Busy(run)),
+                    Err(NotDone::Failed(failure)) => on_event(Event::Failed(failure)),
                 }
                 results
                     .lock()
                     .unwrap_or_else(|e| e.into_inner())
-                    .push(result);
+                    .push((run, result));
             });
         }
     });
-    for result in results.into_inner().unwrap_or_else(|e| e.into_inner()) {
+    let mut results = results.into_inner().unwrap_or_else(|e| e.into_inner());
+    results.sort_by_key(|(run, _)| run.index);
+    for (run, result) in results {
         match result {
             Ok(_) => outcome.finished += 1,
-            Err(f) => outcome.failed.push(f),
+            Err(NotDone::Busy) => outcome.busy.push(run.name()),
+            Err(NotDone::Failed(f)) => outcome.failed.push(f),
         }
     }
-    outcome.failed.sort_by_key(|f| f.index);
     Ok(outcome)
 }
 

@@ -544,14 +544,31 @@ fn a_failed_run_is_reported_and_the_sweep_goes_on() {
         .open(run.join("train.log"))
         .unwrap();
     log.lock().unwrap();
+    // It is not this sweep's failure: only the other run (its dataset still missing) fails.
     let o = reg(dir, &["sweep", "spec.toml"]);
     assert_eq!(o.status.code(), Some(1));
     let err = stderr(&o);
     assert!(
-        err.contains(
-            "FAILED hopper-random-v2/bc/seed0 (no exit code): another reg sweep is running it"
-        ),
+        err.contains("busy hopper-random-v2/bc/seed0: another reg sweep is running it"),
         "{err}"
+    );
+    assert!(
+        err.contains("0 finished now, 0 already done, 1 left to another reg sweep, 1 failed"),
+        "{err}"
+    );
+    assert!(err.contains("1 of 2 runs failed"), "{err}");
+    assert!(!err.contains("FAILED hopper-random-v2"), "{err}");
+    assert!(!run.join("summary.json").exists());
+    // With the busy run alone selected, the sweep has nothing of its own to fail.
+    let o = reg(
+        dir,
+        &["sweep", "spec.toml", "--dataset", "hopper-random-v2"],
+    );
+    assert!(o.status.success(), "{}", stderr(&o));
+    assert!(
+        stderr(&o).contains("busy: hopper-random-v2/bc/seed0 (another reg sweep is running it)"),
+        "{}",
+        stderr(&o)
     );
     assert!(!run.join("summary.json").exists());
     drop(log);

@@ -152,11 +152,15 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         );
         let outcome = sweep::run_sweep(&selected, &opts, &print_event)?;
         eprintln!(
-            "{} finished now, {} already done, {} failed",
+            "{} finished now, {} already done, {} left to another reg sweep, {} failed",
             outcome.finished,
             outcome.skipped,
+            outcome.busy.len(),
             outcome.failed.len()
         );
+        for name in &outcome.busy {
+            eprintln!("busy: {name} (another reg sweep is running it)");
+        }
         for f in &outcome.failed {
             eprintln!("failed: {} ({})", f.name, f.message);
         }
@@ -225,6 +229,10 @@ fn print_event(event: Event) {
                 .map_or(String::new(), |s| format!(" in {s:.0} s"));
             eprintln!("done {}{time}: {score}", run.name());
         }
+        Event::Busy(run) => eprintln!(
+            "busy {}: another reg sweep is running it (its train.log is locked); left to it",
+            run.name()
+        ),
         Event::Failed(f) => {
             let code = f
                 .exit_code
