@@ -16,8 +16,9 @@ use candle_core::Device;
 use reg::algo::checkpoint::load_checkpoint;
 use reg::algo::inspect::{
     by_steps_to_fall, by_time_step, correlation, critic_rows, early_rows_by_episode_length,
-    effective_sample_fraction, lost_to_backup, CriticRow, GroupStats,
+    effective_sample_fraction, iql_weights_at, lost_to_backup, CriticRow, GroupStats,
 };
+use reg::algo::Algo;
 use reg::data::load_training_data;
 use std::path::{Path, PathBuf};
 
@@ -96,11 +97,20 @@ fn main() -> anyhow::Result<()> {
     let capped: Vec<&CriticRow> = rows.iter().filter(|r| r.weight >= cap).collect();
     println!(
         "effective sample size of the weights (Σw)²/(n Σw²) {:.4} of the transitions; at max_weight {cap}: {:.4} of them, holding {:.3} of the weight",
-        effective_sample_fraction(&rows),
+        effective_sample_fraction(rows.iter().map(|r| r.weight)),
         capped.len() as f64 / n,
         // `+ 0.0`: an empty sum of f64 is −0.0.
         capped.iter().map(|r| r.weight as f64).sum::<f64>() / total + 0.0,
     );
+    // IQL's critic does not depend on β: how flat would the cloning's weights be at others?
+    if ck.learner.config.algo == Algo::Iql {
+        let mut line = String::from("effective sample size of IQL's weights on this critic at β");
+        for beta in [0.3, 1.0, 3.0, 10.0] {
+            let w = iql_weights_at(&rows, beta, ck.learner.config.max_weight)?;
+            line += &format!(" {beta}: {:.4};", effective_sample_fraction(w));
+        }
+        println!("{}", line.trim_end_matches(';'));
+    }
     // How much of Q's gap to the data's returns is V's gap, and how much the critic's lag?
     let lost = lost_to_backup(&rows, ck.learner.config.gamma);
     let mean_of = |f: &dyn Fn(usize) -> f64| (0..rows.len()).map(f).sum::<f64>() / n;

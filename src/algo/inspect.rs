@@ -275,10 +275,24 @@ pub fn correlation(
 /// `(Σw)² / (n Σw²)`: 1 when every row weighs the same, `k / n` when `k` rows share all the
 /// weight equally. What weighted behaviour cloning learns from is about this fraction of a
 /// batch (NaN when every weight is zero).
-pub fn effective_sample_fraction(rows: &[CriticRow]) -> f64 {
-    let (sum, sum_sq) = rows.iter().fold((0.0, 0.0), |(s, s2), r| {
-        let w = r.weight as f64;
-        (s + w, s2 + w * w)
+pub fn effective_sample_fraction(weights: impl IntoIterator<Item = f32>) -> f64 {
+    let (n, sum, sum_sq) = weights.into_iter().fold((0, 0.0, 0.0), |(n, s, s2), w| {
+        let w = w as f64;
+        (n + 1, s + w, s2 + w * w)
     });
-    sum * sum / (rows.len() as f64 * sum_sq)
+    sum * sum / (n as f64 * sum_sq)
+}
+
+/// The weights IQL gives these rows at inverse temperature `beta` ([`iql::awr_weights`] of
+/// each row's `q` and `V`). IQL's critic and value are trained without β (only its actor's
+/// loss has it), so one IQL run's rows give the weights of every β on that critic.
+pub fn iql_weights_at(
+    rows: &[CriticRow],
+    beta: f64,
+    max_weight: f64,
+) -> Result<Vec<f32>, AlgoError> {
+    let dev = candle_core::Device::Cpu;
+    let q = Tensor::from_iter(rows.iter().map(|r| r.q), &dev)?;
+    let v = Tensor::from_iter(rows.iter().map(|r| r.v), &dev)?;
+    Ok(iql::awr_weights(&q, &v, beta, max_weight)?.to_vec1::<f32>()?)
 }

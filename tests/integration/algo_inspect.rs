@@ -4,7 +4,7 @@
 use candle_core::{Device, Tensor};
 use reg::algo::inspect::{
     by_steps_to_fall, by_time_step, correlation, critic_rows, early_rows_by_episode_length,
-    effective_sample_fraction, group_stats, lost_to_backup, CriticRow,
+    effective_sample_fraction, group_stats, iql_weights_at, lost_to_backup, CriticRow,
 };
 use reg::algo::{Algo, AlgoError, Learner, TrainConfig};
 use reg::data::Transitions;
@@ -112,14 +112,33 @@ fn groups_partition_the_data_and_the_weight() {
 
     // The effective sample fraction: 1 for equal weights, k / n for k equal non-zero ones,
     // between 1 / n and 1 otherwise.
-    let mut even = rows.clone();
-    even.iter_mut().for_each(|r| r.weight = 0.7);
-    assert!((effective_sample_fraction(&even) - 1.0).abs() < 1e-9);
-    even.iter_mut().skip(2).for_each(|r| r.weight = 0.0);
     let n = rows.len() as f64;
-    assert!((effective_sample_fraction(&even) - 2.0 / n).abs() < 1e-9);
-    let f = effective_sample_fraction(&rows);
+    assert!((effective_sample_fraction(vec![0.7; rows.len()]) - 1.0).abs() < 1e-9);
+    let two = (0..rows.len()).map(|i| if i < 2 { 0.7 } else { 0.0 });
+    assert!((effective_sample_fraction(two) - 2.0 / n).abs() < 1e-9);
+    let f = effective_sample_fraction(rows.iter().map(|r| r.weight));
     assert!(1.0 / n < f && f < 1.0, "IQL's unequal weights: {f}");
+}
+
+#[test]
+fn iql_weights_at_another_beta_come_from_the_same_critic() {
+    let (t, episodes) = data();
+    let l = learner(Algo::Iql);
+    let rows = critic_rows(&l, &t, &episodes).unwrap();
+    let (beta, cap) = (l.config.beta, l.config.max_weight);
+    // At the run's own β they are the weights it trains with, bit for bit.
+    let own = iql_weights_at(&rows, beta, cap).unwrap();
+    assert_eq!(own, rows.iter().map(|r| r.weight).collect::<Vec<_>>());
+    // β 0 weighs every row alike; a larger β concentrates the weight (Kish's fraction falls).
+    let ess = |b: f64| effective_sample_fraction(iql_weights_at(&rows, b, cap).unwrap());
+    assert!((ess(0.0) - 1.0).abs() < 1e-12);
+    let (low, high) = (ess(1.0), ess(30.0));
+    assert!(high < low && low < 1.0, "β 1: {low}, β 30: {high}");
+    // The cap holds at any β.
+    assert!(iql_weights_at(&rows, 1e4, 5.0)
+        .unwrap()
+        .iter()
+        .all(|&w| w <= 5.0));
 }
 
 #[test]
