@@ -558,26 +558,17 @@ fn every_hyperparameter_is_settable_by_its_config_key() {
     assert!(text(&o).contains("did you mean gamma?"), "{}", text(&o));
 }
 
+/// Two BC steps on a small fixture: enough to start a run and write its log.
+const TWO_BC_STEPS: [&str; 6] = ["--algo", "bc", "--steps", "2", "--batch-size", "64"];
+
 /// An AntMaze file's terminals mark every row at the goal, so the pieces the trainer cuts
 /// are named as such rather than counted as episodes (the fixture: 3 goal rows, 2 timeouts).
 #[test]
 fn an_antmaze_file_s_pieces_are_not_called_episodes() {
     let dir = tempfile::tempdir().unwrap();
     let data = crate::common::fixture_path("antmaze_umaze-v2.hdf5");
-    let o = train_quietly(
-        &data,
-        &dir.path().join("bc"),
-        &[
-            "--algo",
-            "bc",
-            "--steps",
-            "2",
-            "--batch-size",
-            "64",
-            "--eval-episodes",
-            "0",
-        ],
-    );
+    let args = [&TWO_BC_STEPS[..], &["--eval-episodes", "0"]].concat();
+    let o = train_quietly(&data, &dir.path().join("bc"), &args);
     assert!(o.status.success(), "{}", text(&o));
     let err = String::from_utf8_lossy(&o.stderr);
     assert!(
@@ -593,17 +584,10 @@ fn an_antmaze_file_s_pieces_are_not_called_episodes() {
 fn antmaze_evaluations_log_the_upside_down_episodes() {
     let dir = tempfile::tempdir().unwrap();
     let args = [
-        "--algo",
-        "bc",
-        "--steps",
-        "2",
-        "--batch-size",
-        "64",
-        "--eval-every",
-        "2",
-        "--eval-episodes",
-        "2",
-    ];
+        &TWO_BC_STEPS[..],
+        &["--eval-every", "2", "--eval-episodes", "2"],
+    ]
+    .concat();
     let runs = [
         (crate::common::fixture_path("antmaze_umaze-v2.hdf5"), true),
         (crate::common::fixture_path("hopper_medium-v2.hdf5"), false),
