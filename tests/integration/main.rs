@@ -5,6 +5,7 @@
 
 mod common;
 mod recipe_support;
+mod sac_support;
 mod sweep_support;
 mod train_support;
 
@@ -14,6 +15,7 @@ mod algo_inspect;
 mod algo_losses;
 mod algo_parallel;
 mod algo_sac;
+mod algo_sac_run;
 mod data_cli;
 mod data_files;
 mod data_hostile;
