@@ -178,9 +178,10 @@ pub struct RunLog {
 }
 
 impl RunLog {
-    /// Mean training speed: steps over the time of the train intervals (`None` when no
-    /// line has both `interval_steps` and a positive `steps_per_s`).
-    pub fn steps_per_s(&self) -> Option<f64> {
+    /// Steps and seconds of the train intervals that have both `interval_steps` and a
+    /// positive `steps_per_s` (training time only: evaluations and the gaps between the
+    /// sessions of a resumed run are not in it).
+    pub fn train_time(&self) -> (f64, f64) {
         let (mut steps, mut seconds) = (0.0, 0.0);
         for t in &self.train {
             if let (Some(n), Some(rate)) = (t.interval_steps, t.steps_per_s) {
@@ -191,6 +192,13 @@ impl RunLog {
                 }
             }
         }
+        (steps, seconds)
+    }
+
+    /// Mean training speed: steps over the time of the train intervals (`None` when no
+    /// line has both `interval_steps` and a positive `steps_per_s`).
+    pub fn steps_per_s(&self) -> Option<f64> {
+        let (steps, seconds) = self.train_time();
         (seconds > 0.0).then(|| steps / seconds)
     }
 }

@@ -10,6 +10,8 @@
 //!   finished run's `summary.json` ([`RunSummary`]).
 //! - [`ResultsTable`]: the paper's Table-1 layout (rows datasets, columns algo labels, mean ±
 //!   std over seeds of the final normalized score) from the summaries; markdown and JSON.
+//! - [`Speeds`]: the training speed each label's runs logged, and [`steps_left`]: what a
+//!   `--dry-run` plans the rest of the grid with.
 //! - [`slurm_script`]: the same grid as a Slurm job array; [`plot_datasets`]: learning curves.
 //!
 //! The spec format (every key below; unknown keys are errors):
@@ -36,12 +38,14 @@
 //! ```
 
 mod execute;
+mod plan;
 mod slurm;
 mod spec;
 mod summary;
 mod table;
 
 pub use execute::*;
+pub use plan::*;
 pub use slurm::*;
 pub use spec::*;
 pub use summary::*;

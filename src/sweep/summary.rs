@@ -115,7 +115,7 @@ pub fn write_summary(
 }
 
 /// The run's `log.jsonl`.
-fn read_log(run: &SweepRun) -> Result<RunLog, SweepError> {
+pub(super) fn read_log(run: &SweepRun) -> Result<RunLog, SweepError> {
     crate::run::log::read(&run.records_path()).map_err(|e| SweepError::Content {
         path: e.path.clone(),
         message: e.detail(),

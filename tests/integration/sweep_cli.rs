@@ -492,6 +492,54 @@ fn dry_run_and_slurm_describe_the_same_grid() {
         row(&md, "walker2d-medium-v2"),
         "| walker2d-medium-v2 | – | – | – |"
     );
+
+    // The dry run now plans the rest at the speed that run logged: its label's runs on its
+    // dataset first, then on the others; the labels nothing has timed are counted apart.
+    let (mut steps, mut seconds) = (0.0, 0.0);
+    for l in std::fs::read_to_string(run.join("log.jsonl"))
+        .unwrap()
+        .lines()
+    {
+        let v: Value = serde_json::from_str(l).unwrap();
+        if let (Some(n), Some(rate)) = (v["interval_steps"].as_f64(), v["steps_per_s"].as_f64()) {
+            steps += n;
+            seconds += n / rate;
+        }
+    }
+    assert_eq!(steps, 200.0, "the log times every step");
+    let speed = steps / seconds;
+    let o = reg(dir, &["sweep", "spec.toml", "--dry-run"]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let text = stdout(&o);
+    let line = |name: &str| {
+        text.lines()
+            .find(|l| l.starts_with('#') && l.contains(name))
+            .unwrap_or_else(|| panic!("no line for {name}: {text}"))
+    };
+    assert!(line("hopper-random-v2/reg/seed4").ends_with(": done (skipped)"));
+    let timed = format!("; 200 steps left, about 1 min at {speed:.1} steps/s");
+    assert!(
+        line("hopper-random-v2/reg/seed3")
+            .ends_with(&format!("{timed} (as 1 run of reg logged on this dataset)")),
+        "{text}"
+    );
+    assert!(
+        line("walker2d-medium-v2/reg/seed3").ends_with(&format!(
+            "{timed} (as 1 run of reg logged on the other datasets)"
+        )),
+        "{text}"
+    );
+    assert!(
+        line("walker2d-medium-v2/bc/seed4")
+            .ends_with("; 200 steps left, untimed (no run of bc has logged a step)"),
+        "{text}"
+    );
+    assert!(
+        text.contains(
+            "\n# left: 11 of 12 selected runs, 2200 steps: about 1 min of one worker for the 3 timed; 8 untimed"
+        ),
+        "{text}"
+    );
 }
 
 #[test]

@@ -1,8 +1,8 @@
 //! `reg sweep`: a grid of `reg train` runs from a TOML spec, and its results table.
 
 use anyhow::{bail, Context};
-use reg::sweep::{self, Event, ResultsTable, RunState, Spec, SweepOptions};
-use std::path::PathBuf;
+use reg::sweep::{self, Event, ResultsTable, RunState, Spec, Speeds, SweepOptions, SweepRun};
+use std::path::{Path, PathBuf};
 
 /// Arguments of `reg sweep`.
 #[derive(clap::Args)]
@@ -12,7 +12,8 @@ pub struct Args {
     /// Runs in parallel; each gets RAYON_NUM_THREADS = max(1, cores / workers).
     #[arg(long, default_value_t = 1)]
     workers: usize,
-    /// Print each run's state and `reg train` command; run nothing.
+    /// Print each run's state and `reg train` command, and how long what is left will take
+    /// at the training speed the grid's runs have logged; run nothing.
     #[arg(long, conflicts_with_all = ["slurm", "report"])]
     dry_run: bool,
     /// Write a Slurm job-array script for the grid to FILE instead of running.
@@ -88,6 +89,72 @@ fn names<'a>(it: impl Iterator<Item = &'a str>) -> String {
     it.collect::<Vec<_>>().join(", ")
 }
 
+/// `--dry-run`: each selected run's state and command, and how long what is left will take
+/// at the speed the grid's own runs logged.
+fn dry_run(runs: &[SweepRun], selected: &[SweepRun], program: &Path) -> anyhow::Result<()> {
+    let speeds = Speeds::measure(runs)?;
+    let (mut left, mut steps, mut seconds, mut untimed) = (0, 0, 0.0, 0);
+    for run in selected {
+        let state = run.state()?;
+        let mut line = match &state {
+            RunState::Done => "done (skipped)".to_string(),
+            RunState::Finished => "finished, summary to write".to_string(),
+            RunState::Resume { checkpoint } => {
+                format!("resume from {} (adds --resume)", checkpoint.display())
+            }
+            RunState::Fresh => "fresh".to_string(),
+        };
+        let n = sweep::steps_left(run, &state);
+        if n > 0 {
+            left += 1;
+            steps += n;
+            line += &match speeds.speed(run) {
+                Some(s) => {
+                    seconds += n as f64 / s.steps_per_s;
+                    let measured = if s.same_dataset {
+                        "this dataset"
+                    } else {
+                        "the other datasets"
+                    };
+                    let runs = if s.runs == 1 { "run" } else { "runs" };
+                    format!(
+                        "; {n} steps left, about {} at {:.1} steps/s (as {} {runs} of {} logged on {measured})",
+                        sweep::duration_words(n as f64 / s.steps_per_s),
+                        s.steps_per_s,
+                        s.runs,
+                        run.label
+                    )
+                }
+                None => {
+                    untimed += 1;
+                    format!(
+                        "; {n} steps left, untimed (no run of {} has logged a step)",
+                        run.label
+                    )
+                }
+            };
+        }
+        println!("# {}/{} {}: {line}", run.index + 1, runs.len(), run.name());
+        println!("{}", sweep::shell_line(&run.command(program)));
+    }
+    let mut total = format!(
+        "# left: {left} of {} selected runs, {steps} steps",
+        selected.len()
+    );
+    if left > untimed {
+        total += &format!(
+            ": about {} of one worker for the {} timed",
+            sweep::duration_words(seconds),
+            left - untimed
+        );
+    }
+    if untimed > 0 {
+        total += &format!("; {untimed} untimed");
+    }
+    println!("{total} (training speed as logged, evaluations not counted)");
+    Ok(())
+}
+
 /// Runs `reg sweep`.
 pub fn run(args: Args) -> anyhow::Result<()> {
     if args.workers == 0 {
@@ -105,18 +172,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     let program = std::env::current_exe().context("locating the reg binary")?;
 
     if args.dry_run {
-        for run in &selected {
-            let state = match run.state()? {
-                RunState::Done => "done (skipped)".to_string(),
-                RunState::Finished => "finished, summary to write".to_string(),
-                RunState::Resume { checkpoint } => {
-                    format!("resume from {} (adds --resume)", checkpoint.display())
-                }
-                RunState::Fresh => "fresh".to_string(),
-            };
-            println!("# {}/{} {}: {state}", run.index + 1, runs.len(), run.name());
-            println!("{}", sweep::shell_line(&run.command(&program)));
-        }
+        dry_run(&runs, &selected, &program)?;
         return Ok(());
     }
     if let Some(file) = &args.slurm {
