@@ -3,7 +3,7 @@
 //! [`super::reg::wbc_weights`], IQL [`super::iql::awr_weights`]), and what the data says
 //! about it (reward, discounted return-to-go, time step, steps left before a fall). Grouped
 //! shares of data and weight show what weighted behaviour cloning imitates more than BC
-//! does (`examples/advantage_by_time.rs`, docs/RESULTS.md).
+//! does (`reg inspect`, docs/RESULTS.md).
 
 use super::{iql, reg, Algo, AlgoError, Learner};
 use crate::data::Transitions;

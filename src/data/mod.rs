@@ -376,7 +376,7 @@ impl Dataset {
         }
         // Same widths are not the same robot (walker2d and halfcheetah are both 17/6).
         if let (Some(x), Some(y)) = (a.env_kind(), b.env_kind()) {
-            if !same_env(x, y) {
+            if !x.same_env(y) {
                 return Err(DataError::Incompatible {
                     a: a.path.clone(),
                     b: b.path.clone(),
@@ -441,13 +441,4 @@ pub fn episode_returns(rewards: &[f32], episodes: &[Range<usize>]) -> Vec<f64> {
         .iter()
         .map(|r| rewards[r.clone()].iter().map(|&x| x as f64).sum())
         .collect()
-}
-
-/// Whether two resolved names are the same environment (AntMaze: the same maze, whichever
-/// goal schedule a name implies).
-fn same_env(a: EnvKind, b: EnvKind) -> bool {
-    match (a, b) {
-        (EnvKind::AntMaze(m1, _), EnvKind::AntMaze(m2, _)) => m1 == m2,
-        _ => a == b,
-    }
 }

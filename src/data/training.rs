@@ -2,8 +2,7 @@
 //! transitions and preprocessed.
 
 use super::{
-    minari, preprocess, same_env, DataError, Dataset, Preprocessing, ReadOptions, RewardScale,
-    Transitions,
+    minari, preprocess, DataError, Dataset, Preprocessing, ReadOptions, RewardScale, Transitions,
 };
 use crate::envs::EnvKind;
 use std::ops::Range;
@@ -131,7 +130,7 @@ pub fn resolve_env(d: &Dataset, env: Option<&str>, trust_flag: bool) -> Result<E
     let meta = d.metadata.get("metadata/env");
     let by_meta = meta.and_then(|m| resolve(m).ok());
     let known: Vec<EnvKind> = [flag, by_name, by_meta].into_iter().flatten().collect();
-    let agree = known.windows(2).all(|w| same_env(w[0], w[1]));
+    let agree = known.windows(2).all(|w| w[0].same_env(w[1]));
     let flag_wins = trust_flag && flag.is_some();
     if !(agree || flag_wins) {
         let say = |k: Option<EnvKind>, raw: Option<&str>| match (k, raw) {

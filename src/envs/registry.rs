@@ -26,6 +26,15 @@ pub enum EnvKind {
 }
 
 impl EnvKind {
+    /// Whether `self` and `other` are the same environment (AntMaze: the same maze, whichever
+    /// goal schedule a name implies).
+    pub fn same_env(self, other: EnvKind) -> bool {
+        match (self, other) {
+            (EnvKind::AntMaze(m1, _), EnvKind::AntMaze(m2, _)) => m1 == m2,
+            _ => self == other,
+        }
+    }
+
     /// Canonical env name.
     pub fn name(self) -> &'static str {
         match self {

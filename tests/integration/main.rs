@@ -27,6 +27,7 @@ mod envs_locomotion;
 mod envs_models;
 mod envs_score;
 mod eval_cli;
+mod inspect_cli;
 mod plot_figures;
 mod recipe_antmaze;
 mod recipe_d4rl_selection;

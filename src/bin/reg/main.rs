@@ -6,6 +6,7 @@ mod collect;
 mod dataset;
 mod eval;
 mod figure;
+mod inspect;
 mod make_dataset;
 mod maze_check;
 mod plot;
@@ -57,6 +58,8 @@ enum Command {
     Figure(figure::Args),
     /// Learning curves of training runs: normalized score and OPG diagnostics.
     Plot(plot::Args),
+    /// Where a REG or IQL checkpoint's critic puts the policy's weights in a dataset.
+    Inspect(inspect::Args),
     /// Run a grid of training runs (dataset × algo × seed) from a TOML spec; results table.
     Sweep(sweep::Args),
 }
@@ -96,6 +99,7 @@ fn main() -> ExitCode {
         Command::Bench(a) => bench::run(a),
         Command::Figure(a) => figure::run(a),
         Command::Plot(a) => plot::run(a),
+        Command::Inspect(a) => inspect::run(a),
         Command::Sweep(a) => sweep::run(a),
     };
     match result {

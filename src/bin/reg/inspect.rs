@@ -1,26 +1,42 @@
-//! Where a trained critic puts the policy's weights in the data (`reg::algo::inspect`): for
-//! every transition of a dataset, `q − V` with `q = min(Q1', Q2')(s, a)` and the weight the
-//! checkpoint's algorithm gives it (REG `max(0, q − V)`, IQL `exp(β (q − V))`, both
-//! clipped), grouped by how many steps remain before the episode falls (terminal) and by the
-//! time step within the episode. A weight share above the data share means weighted
-//! behaviour cloning imitates that group more than plain BC does. docs/RESULTS.md uses it to
-//! look into why REG loses on the generated hopper data.
-//!
-//!     cargo run --release --example advantage_by_time -- CKPT DATASET.hdf5 [OTHER_CKPT]
-//!
-//! With `OTHER_CKPT` (e.g. a BC run on the same data) it also prints, per action dimension,
-//! the mean difference of the two policies' deterministic actions over the dataset's states.
+//! `reg inspect`: where a trained critic puts the policy's weights in a dataset
+//! (`reg::algo::inspect`). For every transition, `q − V` with `q = min(Q1', Q2')(s, a)` and
+//! the weight the checkpoint's algorithm gives it (REG `max(0, q − V)`, IQL
+//! `exp(β (q − V))`, both clipped), grouped by the steps left before the episode falls, by
+//! the time step, and over each episode's first steps by its length; then the weights'
+//! spread and effective sample size, Q against the return-to-go, and what the weights do to
+//! the cloned actions. A weight share above the data share means weighted behaviour cloning
+//! imitates that group more than BC does. docs/RESULTS.md reads REG's and IQL's runs with it.
 
-use anyhow::bail;
+use anyhow::{bail, Context};
 use candle_core::Device;
-use reg::algo::checkpoint::load_checkpoint;
+use reg::algo::checkpoint::{load_checkpoint, read_header};
 use reg::algo::inspect::{
     by_steps_to_fall, by_time_step, correlation, critic_rows, early_rows_by_episode_length,
     effective_sample_fraction, iql_weights_at, lost_to_backup, CriticRow, GroupStats,
 };
 use reg::algo::Algo;
-use reg::data::load_training_data;
-use std::path::{Path, PathBuf};
+use reg::data::{load_training_data, Transitions};
+use reg::envs::registry::resolve;
+use std::path::PathBuf;
+
+/// Arguments of `reg inspect`.
+#[derive(clap::Args)]
+pub struct Args {
+    /// A REG or IQL checkpoint (`ckpt_<step>.safetensors` or `final.safetensors`).
+    #[arg(long)]
+    ckpt: PathBuf,
+    /// The dataset to read it on (usually the one it was trained on), as `reg train` sees it:
+    /// preprocessed, rewards at the run's reward scale.
+    #[arg(long)]
+    dataset: PathBuf,
+    /// Another checkpoint of the same env (a BC run, say): also print the mean difference of
+    /// the two policies' deterministic actions over the dataset's states.
+    #[arg(long, value_name = "CKPT")]
+    against: Option<PathBuf>,
+}
+
+/// Time steps counted as an episode's start.
+const EARLY: usize = 10;
 
 fn table(groups: &[GroupStats]) {
     println!("| group | data share | weight share | ratio | reward | return-to-go | Q | V | Q − V | w > 0 |");
@@ -42,30 +58,33 @@ fn table(groups: &[GroupStats]) {
     }
 }
 
-/// Time steps counted as an episode's start.
-const EARLY: usize = 10;
-
-fn main() -> anyhow::Result<()> {
-    let args: Vec<String> = std::env::args().skip(1).collect();
-    let (ckpt, data, other) = match args.as_slice() {
-        [c, d] => (c, d, None),
-        [c, d, o] => (c, d, Some(o)),
-        _ => bail!("usage: advantage_by_time CKPT DATASET.hdf5 [OTHER_CKPT]"),
-    };
-    let ck = load_checkpoint(&PathBuf::from(ckpt), &Device::Cpu)?;
+/// Runs `reg inspect`.
+pub fn run(args: Args) -> anyhow::Result<()> {
+    let (ckpt, data) = (args.ckpt.display(), args.dataset.display());
+    let ck = load_checkpoint(&args.ckpt, &Device::Cpu)?;
+    let config = &ck.learner.config;
     // The transitions exactly as `reg train` saw them (rewards scaled, at the run's
     // `reward_scale`).
-    let mut scaled = load_training_data(Path::new(data), None)?;
-    scaled.apply_reward_scale(Path::new(data), ck.learner.config.reward_scale)?;
+    let mut scaled = load_training_data(&args.dataset, None)?;
+    let trained_on =
+        resolve(&config.env).with_context(|| format!("{ckpt}: its env {:?}", config.env))?;
+    if !scaled.env.same_env(trained_on) {
+        bail!(
+            "{data} holds {} data, {ckpt} was trained on {}: its critic says nothing about these transitions",
+            scaled.env.name(),
+            trained_on.name()
+        );
+    }
+    scaled.apply_reward_scale(&args.dataset, config.reward_scale)?;
     let (tr, episodes) = (scaled.transitions, scaled.episodes);
-    let rows = critic_rows(&ck.learner, &tr, &episodes)?;
+    let rows = critic_rows(&ck.learner, &tr, &episodes).with_context(|| format!("{ckpt}"))?;
     let falls = episodes
         .iter()
         .filter(|e| tr.dones[e.end - 1] > 0.5)
         .count();
     println!(
         "{ckpt}: {} at step {}; {data}: {} transitions, {} episodes ({falls} end in a fall)",
-        ck.learner.config.algo.name(),
+        config.algo.name(),
         ck.info.step,
         rows.len(),
         episodes.len(),
@@ -93,7 +112,7 @@ fn main() -> anyhow::Result<()> {
         correlation(&rows, gap, |r| r.reward as f64),
     );
     // How many transitions weighted BC effectively learns from, and how many weights are cut.
-    let cap = ck.learner.config.max_weight as f32;
+    let cap = config.max_weight as f32;
     let capped: Vec<&CriticRow> = rows.iter().filter(|r| r.weight >= cap).collect();
     println!(
         "effective sample size of the weights (Σw)²/(n Σw²) {:.4} of the transitions; at max_weight {cap}: {:.4} of them, holding {:.3} of the weight",
@@ -103,16 +122,16 @@ fn main() -> anyhow::Result<()> {
         capped.iter().map(|r| r.weight as f64).sum::<f64>() / total + 0.0,
     );
     // IQL's critic does not depend on β: how flat would the cloning's weights be at others?
-    if ck.learner.config.algo == Algo::Iql {
+    if config.algo == Algo::Iql {
         let mut line = String::from("effective sample size of IQL's weights on this critic at β");
         for beta in [0.3, 1.0, 3.0, 10.0] {
-            let w = iql_weights_at(&rows, beta, ck.learner.config.max_weight)?;
+            let w = iql_weights_at(&rows, beta, config.max_weight)?;
             line += &format!(" {beta}: {:.4};", effective_sample_fraction(w));
         }
         println!("{}", line.trim_end_matches(';'));
     }
     // How much of Q's gap to the data's returns is V's gap, and how much the critic's lag?
-    let lost = lost_to_backup(&rows, ck.learner.config.gamma);
+    let lost = lost_to_backup(&rows, config.gamma);
     let mean_of = |f: &dyn Fn(usize) -> f64| (0..rows.len()).map(f).sum::<f64>() / n;
     // Along the data, a critic at its own fixed point has Q = return-to-go − lost.
     println!(
@@ -122,17 +141,26 @@ fn main() -> anyhow::Result<()> {
         mean_of(&|i| rows[i].return_to_go as f64 - lost[i]),
         mean_of(&|i| rows[i].q as f64),
     );
-    // Does the weight follow the action within states?
+    print_action_weights(&rows, &tr);
+    if let Some(other) = &args.against {
+        print_policy_difference(&args, other, &tr)?;
+    }
+    Ok(())
+}
+
+/// Whether the weight follows the action within states, and what weighted BC imitates at
+/// the start of an episode against plain BC's target.
+fn print_action_weights(rows: &[CriticRow], tr: &Transitions) {
     let a = tr.act_dim;
     let action = |r: &CriticRow| &tr.actions[r.index * a..(r.index + 1) * a];
     let weight = |r: &CriticRow| r.weight as f64;
     let per_dim: Vec<String> = (0..a)
         .map(|k| {
-            let c = correlation(&rows, weight, |r| action(r)[k] as f64);
+            let c = correlation(rows, weight, |r| action(r)[k] as f64);
             format!("a[{k}] {c:.3}")
         })
         .collect();
-    let norm = correlation(&rows, weight, |r| {
+    let norm = correlation(rows, weight, |r| {
         action(r)
             .iter()
             .map(|&x| (x as f64).powi(2))
@@ -143,7 +171,6 @@ fn main() -> anyhow::Result<()> {
         "correlation of the weight with the action: {}, |a| {norm:.3}",
         per_dim.join(", ")
     );
-    // What weighted BC imitates at the start of an episode, against plain BC's target.
     let early: Vec<&CriticRow> = rows.iter().filter(|r| r.t < EARLY).collect();
     let w_sum: f64 = early.iter().map(|r| weight(r)).sum();
     let means: Vec<String> = (0..a)
@@ -161,36 +188,52 @@ fn main() -> anyhow::Result<()> {
         "weighted (plain) mean data action over the first {EARLY} steps: {}",
         means.join(", ")
     );
-    if let Some(other) = other {
-        let mine = reg::algo::load_policy(&PathBuf::from(ckpt))?;
-        let theirs = reg::algo::load_policy(&PathBuf::from(other))?;
-        // Every 100th state is plenty for a mean.
-        let obs: Vec<f64> = (0..tr.len())
-            .step_by(100)
-            .flat_map(|i| {
-                tr.observations[i * tr.obs_dim..(i + 1) * tr.obs_dim]
-                    .iter()
-                    .map(|&x| x as f64)
-            })
-            .collect();
-        let (am, at) = (mine.act_deterministic(&obs), theirs.act_deterministic(&obs));
-        let m = am.len() as f64;
-        let diff: Vec<String> = (0..a)
-            .map(|k| {
-                let d = am.iter().zip(&at).map(|(x, y)| x[k] - y[k]).sum::<f64>() / m;
-                let data_mean = (0..tr.len())
-                    .step_by(100)
-                    .map(|i| tr.actions[i * a + k] as f64)
-                    .sum::<f64>()
-                    / m;
-                format!("a[{k}] {d:+.3} (data mean {data_mean:+.3})")
-            })
-            .collect();
-        println!(
-            "mean deterministic action of {ckpt} minus {other}, over {} states: {}",
-            am.len(),
-            diff.join(", ")
+}
+
+/// `--against`: the mean difference of the two policies' deterministic actions.
+fn print_policy_difference(args: &Args, other: &PathBuf, tr: &Transitions) -> anyhow::Result<()> {
+    let header = read_header(other)?;
+    if (header.obs_dim, header.act_dim) != (tr.obs_dim, tr.act_dim) {
+        bail!(
+            "--against {}: its policy takes {}/{} wide observations/actions, {} has {}/{}",
+            other.display(),
+            header.obs_dim,
+            header.act_dim,
+            args.dataset.display(),
+            tr.obs_dim,
+            tr.act_dim
         );
     }
+    let mine = reg::algo::load_policy(&args.ckpt)?;
+    let theirs = reg::algo::load_policy(other)?;
+    // Every 100th state is plenty for a mean.
+    let obs: Vec<f64> = (0..tr.len())
+        .step_by(100)
+        .flat_map(|i| {
+            tr.observations[i * tr.obs_dim..(i + 1) * tr.obs_dim]
+                .iter()
+                .map(|&x| x as f64)
+        })
+        .collect();
+    let (am, at) = (mine.act_deterministic(&obs), theirs.act_deterministic(&obs));
+    let (a, m) = (tr.act_dim, am.len() as f64);
+    let diff: Vec<String> = (0..a)
+        .map(|k| {
+            let d = am.iter().zip(&at).map(|(x, y)| x[k] - y[k]).sum::<f64>() / m;
+            let data_mean = (0..tr.len())
+                .step_by(100)
+                .map(|i| tr.actions[i * a + k] as f64)
+                .sum::<f64>()
+                / m;
+            format!("a[{k}] {d:+.3} (data mean {data_mean:+.3})")
+        })
+        .collect();
+    println!(
+        "mean deterministic action of {} minus {}, over {} states: {}",
+        args.ckpt.display(),
+        other.display(),
+        am.len(),
+        diff.join(", ")
+    );
     Ok(())
 }
