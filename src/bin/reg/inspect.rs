@@ -17,7 +17,7 @@ use reg::algo::inspect::{
 use reg::algo::Algo;
 use reg::data::{load_training_data, Transitions};
 use reg::envs::registry::resolve;
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 
 /// Arguments of `reg inspect`.
 #[derive(clap::Args)]
@@ -191,7 +191,7 @@ fn print_action_weights(rows: &[CriticRow], tr: &Transitions) {
 }
 
 /// `--against`: the mean difference of the two policies' deterministic actions.
-fn print_policy_difference(args: &Args, other: &PathBuf, tr: &Transitions) -> anyhow::Result<()> {
+fn print_policy_difference(args: &Args, other: &Path, tr: &Transitions) -> anyhow::Result<()> {
     let header = read_header(other)?;
     if (header.obs_dim, header.act_dim) != (tr.obs_dim, tr.act_dim) {
         bail!(
