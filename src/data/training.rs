@@ -58,6 +58,22 @@ impl TrainingData {
         })
     }
 
+    /// The fraction of the transitions whose (preprocessed) reward lies below `alpha`. Where Q
+    /// barely depends on the action, REG's value loss puts V about α below Q, so a step
+    /// worth r that continues is worth about (r − γα)/(1 − γ) and one that ends the episode
+    /// r: ending wins wherever r < α (docs/RESULTS.md, "Rewards below α").
+    pub fn fraction_of_rewards_below(&self, alpha: f64) -> f64 {
+        let r = &self.transitions.rewards;
+        let n = r.iter().filter(|&&x| (x as f64) < alpha).count();
+        n as f64 / r.len().max(1) as f64
+    }
+
+    /// Whether any transition ends its episode in a terminal (a fall), where a step can end
+    /// an episode at all.
+    pub fn has_terminals(&self) -> bool {
+        self.transitions.dones.iter().any(|&d| d > 0.5)
+    }
+
     /// Rescales the rewards of `file` (this data's) from the file's own rule to `scale`
     /// (a no-op for [`RewardScale`]'s default), and the report with them. Refused where the
     /// rewards are not scaled (AntMaze's `r − 1`) and, for `d4rl`, where D4RL's scale for

@@ -287,6 +287,39 @@ fn a_reward_scale_far_from_d4rls_is_noted() {
     assert!(!run("bc").contains("note:"));
 }
 
+/// REG gets a note when so many of a locomotion file's scaled rewards lie below its α that
+/// its critic can value a fall above going on (40 % or more, on a file with terminals): all
+/// of random hopper's rewards lie below α 1000 and none below 0.5. AntMaze's rewards (r − 1)
+/// all lie below α by design, with the goal as the terminal: no note there.
+#[test]
+fn a_large_share_of_rewards_below_alpha_is_noted_for_reg() {
+    let dir = tempfile::tempdir().unwrap();
+    let data = hopper_random(dir.path());
+    let run = |data: &Path, out: &str, extra: &[&str]| {
+        let args = [
+            &["--steps", "2", "--batch-size", "64", "--eval-episodes", "0"][..],
+            extra,
+        ]
+        .concat();
+        let o = train_quietly(data, &dir.path().join(out), &args);
+        assert!(o.status.success(), "{}", text(&o));
+        String::from_utf8_lossy(&o.stderr).into_owned()
+    };
+    let note = "of the scaled rewards lie below alpha";
+    let err = run(&data, "high", &["--alpha", "1000", "--lambda", "0.1"]);
+    assert!(
+        err.contains(&format!(
+            "note: 100.0 % {note} 1000 and episodes end in falls"
+        )),
+        "{err}"
+    );
+    let err = run(&data, "low", &["--alpha", "0.5", "--lambda", "0.1"]);
+    assert!(!err.contains(note), "{err}");
+    let antmaze = crate::common::fixture_path("antmaze_umaze-v2.hdf5");
+    let err = run(&antmaze, "antmaze", &[]);
+    assert!(!err.contains(note), "{err}");
+}
+
 /// `--reward-scale d4rl` trains on the factor D4RL's file of the same name gets: the same
 /// run as that factor given as a number, another one than the file's own rule; it is kept in
 /// config.json, a resume may not change it, and a name D4RL's statistics do not know is

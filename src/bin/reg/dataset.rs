@@ -239,14 +239,7 @@ fn info(
         let mut t = reg::data::training_data_from(d, name, true)?;
         t.apply_reward_scale(&file, reward_scale.unwrap_or_default())
             .context("--reward-scale")?;
-        // Where Q barely depends on the action, V sits about α below Q, so a step worth r
-        // that continues is worth about (r − γα)/(1 − γ) and one that ends the episode r:
-        // ending wins wherever r < α (docs/RESULTS.md, the α analysis).
-        let below = alpha.map(|a| {
-            let r = &t.transitions.rewards;
-            let n = r.iter().filter(|&&x| (x as f64) < a).count();
-            (a, n as f64 / r.len().max(1) as f64)
-        });
+        let below = alpha.map(|a| (a, t.fraction_of_rewards_below(a)));
         // The reward scale D4RL's file of this name gets, which Table 2's α assumes.
         let d4rl_scale = t.scale_against_d4rl(&file);
         Some((t.preprocessing, t.report, below, d4rl_scale))

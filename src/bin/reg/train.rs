@@ -223,6 +223,9 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     } else if config.algo != Algo::Bc {
         scale_note(&args.dataset, &data);
     }
+    if config.algo == Algo::Reg {
+        below_alpha_note(&data, config.alpha);
+    }
     let opts = TrainOptions {
         out: args.out.clone(),
         resume: args.resume,
@@ -277,6 +280,29 @@ pub(crate) fn print_final_eval(r: &reg::eval::EvalReport) {
             r.return_std
         ),
     }
+}
+
+/// The share of the scaled rewards below α above which `reg train` warns, on a locomotion
+/// file with terminals: REG collapsed on the calibrated walker2d-medium-replay-v2 at 49 %
+/// (falls after 7-11 steps) and walked on it at α 0.4 with 20 %, and held on the files at
+/// 14-24 % (docs/RESULTS.md, "Rewards below α").
+const BELOW_ALPHA_NOTE: f64 = 0.4;
+
+/// Says so when so many of a locomotion file's scaled rewards lie below REG's α that its
+/// critic can value ending an episode above going on (`TrainingData::fraction_of_rewards_below`).
+/// AntMaze's rewards (r − 1) all lie below α by design, its terminals being the goal.
+fn below_alpha_note(data: &reg::data::TrainingData, alpha: f64) {
+    if data.preprocessing != Preprocessing::Locomotion || !data.has_terminals() {
+        return;
+    }
+    let below = data.fraction_of_rewards_below(alpha);
+    if below < BELOW_ALPHA_NOTE {
+        return;
+    }
+    eprintln!(
+        "reg train: note: {:.1} % of the scaled rewards lie below alpha {alpha} and episodes end in falls: REG's critic can then value a fall above going on (the calibrated walker2d-medium-replay-v2 fell at 49 % and walked at alpha 0.4, 20 %; docs/RESULTS.md, \"Rewards below α\"); `reg dataset info --preprocess --alpha A` gives the share at another alpha",
+        100.0 * below
+    );
 }
 
 /// Says so when the file's rewards are scaled far from how D4RL's file of the same name is:
