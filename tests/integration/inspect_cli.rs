@@ -58,16 +58,17 @@ fn inspect_prints_the_librarys_figures_and_refuses_what_it_cannot_read() {
     train(dir, "bc", "bc");
     let ckpt = "reg/final.safetensors";
 
-    let o = reg(
-        dir,
-        &[
+    let inspect = |extra: &[&str]| {
+        let head = [
             "inspect",
             "--ckpt",
             ckpt,
             "--dataset",
             "hopper-random-v2.hdf5",
-        ],
-    );
+        ];
+        reg(dir, &[&head[..], extra].concat())
+    };
+    let o = inspect(&[]);
     assert!(o.status.success(), "{}", stderr(&o));
     let text = stdout(&o);
 
@@ -121,18 +122,7 @@ fn inspect_prints_the_librarys_figures_and_refuses_what_it_cannot_read() {
         "IQL's β line is for IQL runs"
     );
 
-    let o = reg(
-        dir,
-        &[
-            "inspect",
-            "--ckpt",
-            ckpt,
-            "--dataset",
-            "hopper-random-v2.hdf5",
-            "--against",
-            "bc/final.safetensors",
-        ],
-    );
+    let o = inspect(&["--against", "bc/final.safetensors"]);
     assert!(o.status.success(), "{}", stderr(&o));
     let line = stdout(&o)
         .lines()
