@@ -1,7 +1,8 @@
 //! Fused CPU kernels: the optimizer and Polyak updates as one in-place loop per parameter
 //! instead of a chain of candle ops (each of which allocates and writes a whole temporary),
 //! and the MLP layers as candle custom ops with one-pass backward passes ([`linear`]: the
-//! whole `relu(x Wᵀ + b)` as one graph node; [`bias_add`] and [`relu`] on their own).
+//! whole `relu(x Wᵀ + b)` or `swish(x Wᵀ + b)` as one graph node; [`bias_add`] and [`relu`]
+//! on their own).
 //!
 //! Every kernel computes exactly the f32 operations, in the same order, that the candle
 //! formulation it replaces performs (candle's `t * s` is `affine(s, 0)`, i.e. `t * s + 0`
@@ -12,6 +13,7 @@
 //! callers use the candle formulation ([`super::adam::Adam::step_reference`],
 //! [`super::networks::polyak_reference`], `broadcast_add`, `relu`).
 
+use super::config::Activation;
 use candle_core::backend::BackendStorage;
 use candle_core::{CpuStorage, InplaceOp1, Layout, Result, Shape, Storage, Tensor};
 use std::sync::OnceLock;
@@ -299,24 +301,33 @@ impl candle_core::CustomOp2 for ReluGrad {
     }
 }
 
-/// One MLP layer `x Wᵀ + b` (`x: (B, in)`, `W: (out, in)`, `b: (out,)`), followed by a ReLU
-/// when `relu`, as one graph node instead of four (transpose, matmul, bias add, ReLU).
+/// One MLP layer `x Wᵀ + b` (`x: (B, in)`, `W: (out, in)`, `b: (out,)`), followed by
+/// `activation` (none for an output layer), as one graph node instead of four or more
+/// (transpose, matmul, bias add, the activation).
 ///
 /// The forward pass makes the very gemm call of `x.matmul(&w.t())`, then adds the bias and
-/// applies `max(·, 0)` in place on its output. The backward pass computes, from the ReLU
-/// derivative `1(pre ≥ 0)` recorded by the forward pass, `δ = grad · 1(pre ≥ 0)` and then the
-/// gradients with the same gemm calls candle's autograd makes for the unfused layer:
-/// `dx = δ W` (skipped when `x` needs no gradient), `dW = (xᵀ δ)ᵀ`, `db` the column sum of δ.
-/// Candle's autograd adds each node's gradient to a zero tensor, which turns `-0.0` entries
-/// into `+0.0`; δ keeps them, and they give the same sums (every sum here starts from `+0.0`).
-/// So values and gradients are bit-identical to the unfused layer (`tests/integration/algo_fused.rs`).
-pub fn linear(x: &Tensor, weight: &Tensor, bias: &Tensor, relu: bool) -> Result<Tensor> {
+/// applies the activation in place on its output, recording its derivative at each element:
+/// ReLU's `1(pre ≥ 0)`, or swish's `σ(pre) (1 − y) + y` with `σ(pre) = 1 / (exp(−pre) + 1)`
+/// and `y = pre / (1 + exp(−pre))`, the f32 operations of candle's `silu` and of its
+/// backward pass, from one `exp` instead of two. The backward pass computes
+/// `δ = grad · derivative` and then the gradients with the same gemm calls candle's autograd
+/// makes for the unfused layer: `dx = δ W` (skipped when `x` needs no gradient),
+/// `dW = (xᵀ δ)ᵀ`, `db` the column sum of δ. Candle's autograd adds each node's gradient to a
+/// zero tensor, which turns `-0.0` entries into `+0.0`; δ keeps them, and they give the same
+/// sums (every sum here starts from `+0.0`). So values and gradients are bit-identical to the
+/// unfused layer (`tests/integration/algo_fused.rs`).
+pub fn linear(
+    x: &Tensor,
+    weight: &Tensor,
+    bias: &Tensor,
+    activation: Option<Activation>,
+) -> Result<Tensor> {
     x.apply_op3(
         weight,
         bias,
         Linear {
-            relu,
-            active: OnceLock::new(),
+            activation,
+            derivative: OnceLock::new(),
         },
     )
 }
@@ -328,9 +339,18 @@ pub fn linear_applies(x: &Tensor, weight: &Tensor, bias: &Tensor) -> bool {
 }
 
 struct Linear {
-    relu: bool,
-    /// `1(pre ≥ 0)` per output element, recorded by the forward pass for the backward pass.
-    active: OnceLock<Vec<bool>>,
+    activation: Option<Activation>,
+    /// The activation's derivative per output element, recorded by the forward pass for the
+    /// backward pass.
+    derivative: OnceLock<Derivative>,
+}
+
+/// An activation's derivative at each element of a layer's output.
+enum Derivative {
+    /// ReLU: `1(pre ≥ 0)`.
+    Relu(Vec<bool>),
+    /// Swish: `σ(pre) (1 − y) + y`.
+    Swish(Vec<f32>),
 }
 
 impl candle_core::CustomOp3 for Linear {
@@ -363,23 +383,45 @@ impl candle_core::CustomOp3 for Linear {
             candle_core::bail!("linear: expected f32 tensors");
         };
         let b = contiguous_f32(s3, l3, "linear")?;
-        if self.relu {
-            // Bias, ReLU derivative and ReLU in one pass over each row.
-            let mut active = Vec::with_capacity(y.len());
-            for row in y.chunks_exact_mut(out.max(1)) {
-                active.extend(row.iter_mut().zip(b).map(|(v, &b)| {
-                    let pre = *v + b;
-                    *v = pre.max(0f32);
-                    pre >= 0.0
-                }));
-            }
-            // A node runs its forward pass once; a second call would find the same values.
-            let _ = self.active.set(active);
-        } else {
-            for row in y.chunks_exact_mut(out.max(1)) {
-                for (v, &b) in row.iter_mut().zip(b) {
-                    *v += b;
+        let n = y.len();
+        let chunks = y.chunks_exact_mut(out.max(1));
+        // The bias, then the activation and its derivative. A node runs its
+        // forward pass once; a second call would find the same values.
+        match self.activation {
+            None => {
+                for row in chunks {
+                    for (v, &b) in row.iter_mut().zip(b) {
+                        *v += b;
+                    }
                 }
+            }
+            Some(Activation::Relu) => {
+                let mut active = Vec::with_capacity(n);
+                for row in chunks {
+                    active.extend(row.iter_mut().zip(b).map(|(v, &b)| {
+                        let pre = *v + b;
+                        *v = pre.max(0f32);
+                        pre >= 0.0
+                    }));
+                }
+                let _ = self.derivative.set(Derivative::Relu(active));
+            }
+            Some(Activation::Swish) => {
+                let mut slope = Vec::with_capacity(n);
+                for row in chunks {
+                    slope.extend(row.iter_mut().zip(b).map(|(v, &b)| {
+                        let pre = *v + b;
+                        let e = (-pre).exp();
+                        // candle: silu `v / (1 + exp(-v))`; its backward's sigmoid
+                        // `recip(exp(-v) * 1 + 1)` and `sigmoid * (node * -1 + 1) + node`
+                        // (`x * 1` is `x`, and `x * -1 + 1` is `1 - x`, exactly).
+                        let y = pre / (1.0 + e);
+                        let sigmoid = (e + 1.0).recip();
+                        *v = y;
+                        sigmoid * (1.0 - y) + y
+                    }));
+                }
+                let _ = self.derivative.set(Derivative::Swish(slope));
             }
         }
         Ok((CpuStorage::F32(y), Shape::from((rows, out))))
@@ -394,13 +436,17 @@ impl candle_core::CustomOp3 for Linear {
         grad: &Tensor,
     ) -> Result<(Option<Tensor>, Option<Tensor>, Option<Tensor>)> {
         let grad = grad.contiguous()?;
-        let delta = if self.relu {
-            let Some(active) = self.active.get() else {
-                candle_core::bail!("linear backward: the forward pass did not run on the CPU");
-            };
-            grad.apply_op1_no_bwd(&MaskedGrad(active))?
-        } else {
-            grad
+        let delta = match (self.activation, self.derivative.get()) {
+            (None, _) => grad,
+            (Some(_), Some(Derivative::Relu(active))) => {
+                grad.apply_op1_no_bwd(&MaskedGrad(active))?
+            }
+            (Some(_), Some(Derivative::Swish(slope))) => {
+                grad.apply_op1_no_bwd(&ScaledGrad(slope))?
+            }
+            (Some(_), None) => {
+                candle_core::bail!("linear backward: the forward pass did not run on the CPU")
+            }
         };
         let grad_x = if x.track_op() {
             Some(delta.matmul(weight)?)
@@ -440,7 +486,7 @@ impl candle_core::CustomOp1 for Transpose {
     }
 }
 
-/// `grad · (1 if active else 0)` element by element, the ReLU backward of [`ReluGrad`].
+/// `grad · (1 if active else 0)` element by element, the ReLU backward of [`Linear`].
 struct MaskedGrad<'a>(&'a [bool]);
 
 impl candle_core::CustomOp1 for MaskedGrad<'_> {
@@ -463,5 +509,85 @@ impl candle_core::CustomOp1 for MaskedGrad<'_> {
             .map(|(&g, &a)| g * if a { 1.0 } else { 0.0 })
             .collect();
         Ok((CpuStorage::F32(out), layout.shape().clone()))
+    }
+}
+
+/// `grad · slope` element by element, the swish backward of [`Linear`].
+struct ScaledGrad<'a>(&'a [f32]);
+
+impl candle_core::CustomOp1 for ScaledGrad<'_> {
+    fn name(&self) -> &'static str {
+        "reg-scaled-grad"
+    }
+
+    fn cpu_fwd(&self, storage: &CpuStorage, layout: &Layout) -> Result<(CpuStorage, Shape)> {
+        let grad = contiguous_f32(storage, layout, "linear backward")?;
+        if grad.len() != self.0.len() {
+            candle_core::bail!(
+                "linear backward: gradient {:?} for {} outputs",
+                layout.shape(),
+                self.0.len()
+            );
+        }
+        let out = grad.iter().zip(self.0).map(|(&g, &s)| g * s).collect();
+        Ok((CpuStorage::F32(out), layout.shape().clone()))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use candle_core::{Device, Var};
+
+    fn bits(t: &Tensor) -> Vec<u32> {
+        let v: Vec<f32> = t.flatten_all().unwrap().to_vec1().unwrap();
+        v.iter().map(|x| x.to_bits()).collect()
+    }
+
+    /// The fused layer against candle's `matmul`, `broadcast_add` and `relu`/`silu`: outputs
+    /// and every gradient bit for bit, with pre-activations far into both tails (where
+    /// `exp(−pre)` overflows or vanishes).
+    #[test]
+    fn fused_layer_matches_candle_ops_bit_for_bit() {
+        let dev = Device::Cpu;
+        let x = Var::from_tensor(&(Tensor::randn(0f32, 4.0, (37, 19), &dev).unwrap())).unwrap();
+        let w = Var::from_tensor(&Tensor::randn(0f32, 3.0, (23, 19), &dev).unwrap()).unwrap();
+        let b = Var::from_tensor(&Tensor::randn(0f32, 1.0, 23, &dev).unwrap()).unwrap();
+        let upstream = Tensor::randn(0f32, 1.0, (37, 23), &dev).unwrap();
+        for activation in [None, Some(Activation::Relu), Some(Activation::Swish)] {
+            let fused = linear(&x, &w, &b, activation).unwrap();
+            let pre = x
+                .matmul(&w.t().unwrap())
+                .unwrap()
+                .broadcast_add(&b)
+                .unwrap();
+            let plain = match activation {
+                None => pre,
+                Some(Activation::Relu) => pre.relu().unwrap(),
+                Some(Activation::Swish) => pre.silu().unwrap(),
+            };
+            assert!(
+                bits(&fused) == bits(&plain),
+                "{activation:?}: values differ"
+            );
+            let g_fused = (&fused * &upstream)
+                .unwrap()
+                .sum_all()
+                .unwrap()
+                .backward()
+                .unwrap();
+            let g_plain = (&plain * &upstream)
+                .unwrap()
+                .sum_all()
+                .unwrap()
+                .backward()
+                .unwrap();
+            for (name, v) in [("x", &x), ("w", &w), ("b", &b)] {
+                assert!(
+                    bits(g_fused.get(v).unwrap()) == bits(g_plain.get(v).unwrap()),
+                    "{activation:?}: the gradients of {name} differ"
+                );
+            }
+        }
     }
 }

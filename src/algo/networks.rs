@@ -92,7 +92,7 @@ pub struct Mlp {
     /// Hidden nonlinearity.
     pub activation: Activation,
     /// Use the fused CPU layer kernel [`super::fused::linear`] (default; identical results to
-    /// candle's matmul, `broadcast_add` and `relu`, which `false` selects).
+    /// candle's matmul, `broadcast_add` and `relu` or `silu`, which `false` selects).
     pub fused: bool,
 }
 
@@ -128,11 +128,8 @@ impl Mlp {
             let (w, b) = (layer.weight.as_tensor(), layer.bias.as_tensor());
             if self.fused && super::fused::linear_applies(&h, w, b) {
                 // One node per layer (same values and gradients as the unfused ops below).
-                let relu = i < last && self.activation == Activation::Relu;
-                h = super::fused::linear(&h, w, b, relu)?;
-                if i < last && self.activation == Activation::Swish {
-                    h = h.silu()?;
-                }
+                let activation = (i < last).then_some(self.activation);
+                h = super::fused::linear(&h, w, b, activation)?;
                 continue;
             }
             h = layer.forward(&h, self.fused)?;

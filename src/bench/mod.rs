@@ -345,7 +345,7 @@ mod tests {
     #[test]
     fn train_and_eval_benchmarks_report_their_rows() {
         let config = TrainBenchConfig {
-            hidden: vec![16, 16],
+            hidden: Some(vec![16, 16]),
             batch_size: 8,
             warmup: 1,
             steps: 2,
@@ -398,5 +398,46 @@ mod tests {
         assert!(ms.iter().all(|m| m.value.is_finite() && m.value > 0.0));
         let peak = peak_memory().expect("Linux has /proc/self/status");
         assert!(peak.value > 1.0, "{peak:?}");
+    }
+
+    #[test]
+    fn antmaze_rows_train_the_networks_reg_train_gives_each_algorithm_there() {
+        let config = TrainBenchConfig {
+            env: "antmaze-umaze".into(),
+            algos: vec![
+                ("reg".into(), crate::algo::Algo::Reg, 0.4),
+                ("iql".into(), crate::algo::Algo::Iql, 0.0),
+            ],
+            batch_size: 4,
+            warmup: 1,
+            steps: 1,
+            repeats: 1,
+            transitions: 20,
+            sac_rows: vec![],
+            ..TrainBenchConfig::default()
+        };
+        let ms = train_benchmarks(&config).unwrap();
+        let column =
+            |m: &Measurement, key: &str| m.config.iter().find(|(k, _)| k == key).unwrap().1.clone();
+        let rows: Vec<[String; 4]> = ms
+            .iter()
+            .filter(|m| m.name == "train_step")
+            .map(|m| ["obs_dim", "act_dim", "hidden", "activation"].map(|k| column(m, k)))
+            .collect();
+        assert_eq!(
+            rows,
+            [
+                ["29", "8", "[256,256,128,64]", "swish"].map(String::from),
+                ["29", "8", "[256,256]", "relu"].map(String::from),
+            ]
+        );
+        let unknown = TrainBenchConfig {
+            env: "nope".into(),
+            ..config
+        };
+        assert!(matches!(
+            train_benchmarks(&unknown),
+            Err(BenchError::Env(_))
+        ));
     }
 }

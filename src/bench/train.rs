@@ -3,6 +3,7 @@
 
 use super::{best_rate, BenchError, Measurement};
 use crate::algo::batch::Batch;
+use crate::algo::config::Activation;
 use crate::algo::sac::replay::ReplayBuffer;
 use crate::algo::sac::{self, SacConfig, SacLearner, SacLoop};
 use crate::algo::{Algo, AlgoError, Learner, TrainConfig};
@@ -12,20 +13,22 @@ use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 
 /// Settings of [`train_benchmarks`]: gradient steps of each algorithm on synthetic data of
-/// the given widths (no dataset file needed; the speed of an update does not depend on the
+/// an env's widths (no dataset file needed; the speed of an update does not depend on the
 /// values).
 #[derive(Debug, Clone, PartialEq)]
 pub struct TrainBenchConfig {
     /// `(label, algorithm, λ)` rows to measure; λ only matters for REG.
     pub algos: Vec<(String, Algo, f64)>,
-    /// Observation width (hopper: 11).
-    pub obs_dim: usize,
-    /// Action width (hopper: 3).
-    pub act_dim: usize,
+    /// The env whose observation and action widths the synthetic data has, and whose
+    /// networks (`TrainConfig::defaults`: hidden widths, activation) each offline row
+    /// trains: hopper 256×256 ReLU; AntMaze REG and BC [256, 256, 128, 64] swish, IQL
+    /// 256×256 ReLU.
+    pub env: String,
     /// Minibatch size.
     pub batch_size: usize,
-    /// Hidden layer widths of every network.
-    pub hidden: Vec<usize>,
+    /// Hidden layer widths of every network instead of the env's defaults (the SAC rows:
+    /// instead of SAC's 256×256).
+    pub hidden: Option<Vec<usize>>,
     /// Untimed updates before timing (allocator and cache warm-up).
     pub warmup: usize,
     /// Timed updates per repetition.
@@ -59,10 +62,9 @@ impl Default for TrainBenchConfig {
                 ("iql".into(), Algo::Iql, 0.0),
                 ("bc".into(), Algo::Bc, 0.0),
             ],
-            obs_dim: 11,
-            act_dim: 3,
+            env: "hopper".into(),
             batch_size: 512,
-            hidden: vec![256, 256],
+            hidden: None,
             warmup: 5,
             steps: 50,
             repeats: 3,
@@ -105,10 +107,13 @@ pub fn synthetic_transitions(n: usize, obs_dim: usize, act_dim: usize, seed: u64
 }
 
 fn bench_train_config(config: &TrainBenchConfig, algo: Algo, lambda: f64) -> TrainConfig {
-    let mut c = TrainConfig::defaults(algo, "hopper", "hopper-medium-v2");
+    // The dataset name only selects Table 2's α and λ, which the row sets itself.
+    let mut c = TrainConfig::defaults(algo, &config.env, &format!("{}-v2", config.env));
     c.alpha = 0.1;
     c.lambda = lambda;
-    c.hidden = config.hidden.clone();
+    if let Some(hidden) = &config.hidden {
+        c.hidden = hidden.clone();
+    }
     c.batch_size = config.batch_size;
     c.seed = config.seed;
     c
@@ -124,16 +129,18 @@ pub fn train_benchmarks(config: &TrainBenchConfig) -> Result<Vec<Measurement>, B
             "--train-steps must be at least 1".into(),
         ));
     }
+    let spec = crate::envs::registry::resolve(&config.env)?.spec();
     let data = synthetic_transitions(
         config.transitions.max(1),
-        config.obs_dim,
-        config.act_dim,
+        spec.obs_dim,
+        spec.act_dim,
         config.seed,
     );
     let mut out = Vec::new();
     for (label, algo, lambda) in &config.algos {
         let tc = bench_train_config(config, *algo, *lambda);
-        let mut learner = Learner::new(tc, config.obs_dim, config.act_dim, Device::Cpu)?;
+        let setup = step_setup(config, &data, tc.batch_size, &tc.hidden, tc.activation);
+        let mut learner = Learner::new(tc, data.obs_dim, data.act_dim, Device::Cpu)?;
         learner.set_fused_kernels(config.fused);
         for _ in 0..config.warmup {
             learner.update(&data)?;
@@ -145,7 +152,6 @@ pub fn train_benchmarks(config: &TrainBenchConfig) -> Result<Vec<Measurement>, B
             Ok(())
         })?;
         let row = [("algo", label.clone()), ("lambda", lambda.to_string())];
-        let setup = step_setup(config, config.batch_size);
         out.push(Measurement::new(
             "train_step",
             &[&row[..], &setup].concat(),
@@ -160,13 +166,21 @@ pub fn train_benchmarks(config: &TrainBenchConfig) -> Result<Vec<Measurement>, B
     Ok(out)
 }
 
-/// The configuration columns every training row shares: widths, batch, threads, kernels.
-fn step_setup(config: &TrainBenchConfig, batch: usize) -> Vec<(&'static str, String)> {
+/// The configuration columns every training row shares: widths, networks, batch, threads,
+/// kernels.
+fn step_setup(
+    config: &TrainBenchConfig,
+    data: &Transitions,
+    batch: usize,
+    hidden: &[usize],
+    activation: Activation,
+) -> Vec<(&'static str, String)> {
     vec![
-        ("obs_dim", config.obs_dim.to_string()),
-        ("act_dim", config.act_dim.to_string()),
+        ("obs_dim", data.obs_dim.to_string()),
+        ("act_dim", data.act_dim.to_string()),
         ("batch", batch.to_string()),
-        ("hidden", format!("{:?}", config.hidden).replace(' ', "")),
+        ("hidden", format!("{hidden:?}").replace(' ', "")),
+        ("activation", format!("{activation:?}").to_lowercase()),
         ("threads", rayon::current_num_threads().to_string()),
         // Candle's elementwise thread pool (its size is read once, from this variable or
         // else the CPU count; see docs/BENCHMARKS.md).
@@ -198,16 +212,24 @@ fn sac_benchmark(
     row: &str,
     data: &Transitions,
 ) -> Result<Measurement, BenchError> {
+    let defaults = SacConfig::defaults("hopper");
     let sac_config = SacConfig {
         seed: config.seed,
         batch_size: config.sac_batch_size,
-        hidden: config.hidden.clone(),
+        hidden: config.hidden.clone().unwrap_or(defaults.hidden.clone()),
         warmup: config.warmup.max(1),
-        ..SacConfig::defaults("hopper")
+        ..defaults
     };
+    let setup = step_setup(
+        config,
+        data,
+        config.sac_batch_size,
+        &sac_config.hidden,
+        Activation::Relu,
+    );
     let best = match row {
         "sac" | "sac_plain" => {
-            let mut l = SacLearner::new(sac_config, config.obs_dim, config.act_dim, Device::Cpu)?;
+            let mut l = SacLearner::new(sac_config, data.obs_dim, data.act_dim, Device::Cpu)?;
             l.set_fused_kernels(config.fused);
             let mut replay = ReplayBuffer::new(data.len(), data.obs_dim, data.act_dim, 0, 0);
             replay.data = data.clone();
@@ -255,7 +277,6 @@ fn sac_benchmark(
         }
     };
     let name = [("algo", row.to_string())];
-    let setup = step_setup(config, config.sac_batch_size);
     Ok(Measurement::new(
         "sac_step",
         &[&name[..], &setup].concat(),
@@ -270,7 +291,11 @@ fn sac_benchmark(
 /// reach if a step were nothing but matmuls. `10 × steps` products per repetition (at least 100),
 /// after `warmup` untimed ones; best of `repeats`.
 fn matmul_benchmarks(config: &TrainBenchConfig) -> Result<Vec<Measurement>, BenchError> {
-    let h = config.hidden.first().copied().unwrap_or(256);
+    let h = config
+        .hidden
+        .as_ref()
+        .and_then(|h| h.first().copied())
+        .unwrap_or(256);
     let b = config.batch_size;
     let products = (10 * config.steps).max(100);
     let mut out = Vec::new();

@@ -6,8 +6,10 @@
 use reg::algo::{Algo, Learner, TrainConfig};
 use reg::data::Transitions;
 
-/// `steps` updates at widths `hidden` and minibatch size `batch`.
+/// `steps` updates at widths `hidden` and minibatch size `batch`, on `env`'s networks
+/// (hopper: ReLU; antmaze-umaze: swish for REG and BC).
 struct Size {
+    env: &'static str,
     hidden: Vec<usize>,
     batch: usize,
     steps: usize,
@@ -15,6 +17,7 @@ struct Size {
 
 fn small() -> Size {
     Size {
+        env: "hopper",
         hidden: vec![64, 48],
         batch: 96,
         steps: 12,
@@ -28,7 +31,7 @@ fn run(
     size: &Size,
     data: &Transitions,
 ) -> (Vec<String>, Learner) {
-    let mut c = TrainConfig::defaults(algo, "hopper", "hopper-medium-v2");
+    let mut c = TrainConfig::defaults(algo, size.env, "hopper-medium-v2");
     c.lambda = lambda;
     c.hidden = size.hidden.clone();
     c.batch_size = size.batch;
@@ -47,9 +50,15 @@ fn fused_kernels_match_the_candle_formulation_bit_for_bit() {
     let data = crate::train_support::random_transitions(500, 11, 3, 7, 30);
     // The benchmark's shapes too: gemm's blocking depends on the matrix sizes.
     let full = Size {
+        env: "hopper",
         hidden: vec![256, 256],
         batch: 512,
         steps: 2,
+    };
+    let swish = || Size {
+        env: "antmaze-umaze",
+        hidden: vec![64, 48, 32],
+        ..small()
     };
     for (algo, lambda, size) in [
         (Algo::Reg, 0.4, small()),
@@ -57,12 +66,15 @@ fn fused_kernels_match_the_candle_formulation_bit_for_bit() {
         (Algo::Iql, 0.0, small()),
         (Algo::Bc, 0.0, small()),
         (Algo::Reg, 0.4, full),
+        (Algo::Reg, 0.4, swish()),
+        (Algo::Bc, 0.0, swish()),
     ] {
+        let activation = TrainConfig::defaults(algo, size.env, "").activation;
         let (stats_fused, fused) = run(algo, lambda, true, &size, &data);
         let (stats_ref, reference) = run(algo, lambda, false, &size, &data);
         assert_eq!(
             stats_fused, stats_ref,
-            "{algo:?} λ={lambda}: step statistics differ"
+            "{algo:?} λ={lambda} {activation:?}: step statistics differ"
         );
         let (a, b) = (
             crate::train_support::learner_bits(&fused),
@@ -72,7 +84,7 @@ fn fused_kernels_match_the_candle_formulation_bit_for_bit() {
         for ((name, x), (_, y)) in a.iter().zip(&b) {
             assert!(
                 x == y,
-                "{algo:?} λ={lambda}: {name} differs between fused and reference"
+                "{algo:?} λ={lambda} {activation:?}: {name} differs between fused and reference"
             );
         }
         // The runs really trained: the weights moved away from the initialisation.

@@ -81,7 +81,7 @@ pub fn forward_frozen(mlp: &Mlp, x: &Tensor) -> Result<Tensor> {
         let w = l.weight.as_tensor().detach();
         let b = l.bias.as_tensor().detach();
         if mlp.fused && fused::linear_applies(&h, &w, &b) {
-            h = fused::linear(&h, &w, &b, i < last)?;
+            h = fused::linear(&h, &w, &b, (i < last).then_some(Activation::Relu))?;
             continue;
         }
         h = h.matmul(&w.t()?)?.broadcast_add(&b)?;

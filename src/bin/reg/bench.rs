@@ -54,6 +54,11 @@ pub struct Args {
     /// (identical results; for before/after comparisons).
     #[arg(long)]
     reference_kernels: bool,
+    /// Env of the training group's REG, IQL and BC rows: the synthetic data has its widths and
+    /// each row trains the networks `reg train` gives that algorithm there (antmaze-umaze:
+    /// REG and BC [256, 256, 128, 64] swish, IQL 256×256 ReLU; locomotion 256×256 ReLU).
+    #[arg(long, default_value = "hopper")]
+    train_env: String,
     /// Minibatch size of the training group's REG, IQL and BC rows.
     #[arg(long, default_value_t = 512)]
     batch_size: usize,
@@ -105,6 +110,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             seed: args.seed,
             fused: !args.reference_kernels,
             sac_batch_size: args.sac_batch_size,
+            env: args.train_env.clone(),
             ..TrainBenchConfig::default()
         };
         if !args.train_algos.is_empty() {
