@@ -347,11 +347,19 @@ impl Spec {
         })
     }
 
-    /// Every dataset file that one of `runs` trains on must exist (an error naming the
-    /// spec's `datasets[i]` key otherwise).
+    /// Every dataset file that one of `runs` still trains on (a fresh or resumed run) must
+    /// exist (an error naming the spec's `datasets[i]` key otherwise). A run that finished
+    /// needs only its own directory, so a clone holding a study's results without its data
+    /// can still plan and report it.
     pub fn check_datasets(&self, runs: &[SweepRun]) -> Result<(), SweepError> {
+        let mut training = Vec::new();
+        for r in runs {
+            if matches!(r.state()?, RunState::Fresh | RunState::Resume { .. }) {
+                training.push(r.dataset.as_str());
+            }
+        }
         for (i, d) in self.datasets.iter().enumerate() {
-            if runs.iter().any(|r| r.dataset == d.name) && !d.path.is_file() {
+            if training.contains(&d.name.as_str()) && !d.path.is_file() {
                 return Err(SweepError::Spec {
                     path: self.path.clone(),
                     message: format!(

@@ -95,6 +95,41 @@ fn bad_specs_fail_naming_the_file_and_the_key() {
 }
 
 #[test]
+fn finished_runs_need_no_dataset_file() {
+    // A clone with a study's results committed and its data not made: planning works for
+    // the finished runs, and a run that still has to train names the missing file.
+    let tmp = tempfile::tempdir().unwrap();
+    let dir = tmp.path();
+    let spec = tiny_spec(
+        &["data/hopper-medium-v2.hdf5"],
+        &[0, 1],
+        "[[algos]]\nlabel = \"bc\"\nalgo = \"bc\"\n",
+    );
+    std::fs::write(dir.join("s.toml"), spec).unwrap();
+    let done = dir.join("results/hopper-medium-v2/bc/seed0");
+    std::fs::create_dir_all(&done).unwrap();
+    std::fs::write(done.join("summary.json"), b"{}").unwrap();
+    let o = reg(dir, &["sweep", "s.toml", "--dry-run", "--seed", "0"]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    assert!(
+        stdout(&o).contains("hopper-medium-v2/bc/seed0: done"),
+        "{}",
+        stdout(&o)
+    );
+    let o = reg(dir, &["sweep", "s.toml", "--dry-run"]);
+    assert_eq!(o.status.code(), Some(1));
+    let err = stderr(&o);
+    for needle in [
+        "s.toml",
+        "datasets[0]",
+        "data/hopper-medium-v2.hdf5",
+        "does not exist",
+    ] {
+        assert!(err.contains(needle), "{needle:?} not in: {err}");
+    }
+}
+
+#[test]
 fn the_locomotion_study_spec_expands_to_its_48_runs() {
     let tmp = tempfile::tempdir().unwrap();
     let dir = tmp.path();

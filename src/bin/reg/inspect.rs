@@ -9,14 +9,15 @@
 
 use anyhow::{bail, Context};
 use candle_core::Device;
-use reg::algo::checkpoint::{load_checkpoint, read_header};
+use reg::algo::checkpoint::{load_checkpoint, load_policy_with_header};
 use reg::algo::inspect::{
     by_steps_to_fall, by_time_step, correlation, critic_rows, early_rows_by_episode_length,
     effective_sample_fraction, iql_weights_at, lost_to_backup, CriticRow, GroupStats,
 };
-use reg::algo::Algo;
+use reg::algo::{Algo, Learner};
 use reg::data::{load_training_data, Transitions};
 use reg::envs::registry::resolve;
+use reg::policy::Policy;
 use std::path::{Path, PathBuf};
 
 /// Arguments of `reg inspect`.
@@ -143,7 +144,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     );
     print_action_weights(&rows, &tr);
     if let Some(other) = &args.against {
-        print_policy_difference(&args, other, &tr)?;
+        print_policy_difference(&args, &ck.learner, other, &tr)?;
     }
     Ok(())
 }
@@ -191,8 +192,13 @@ fn print_action_weights(rows: &[CriticRow], tr: &Transitions) {
 }
 
 /// `--against`: the mean difference of the two policies' deterministic actions.
-fn print_policy_difference(args: &Args, other: &Path, tr: &Transitions) -> anyhow::Result<()> {
-    let header = read_header(other)?;
+fn print_policy_difference(
+    args: &Args,
+    learner: &Learner,
+    other: &Path,
+    tr: &Transitions,
+) -> anyhow::Result<()> {
+    let (header, theirs) = load_policy_with_header(other)?;
     if (header.obs_dim, header.act_dim) != (tr.obs_dim, tr.act_dim) {
         bail!(
             "--against {}: its policy takes {}/{} wide observations/actions, {} has {}/{}",
@@ -204,8 +210,7 @@ fn print_policy_difference(args: &Args, other: &Path, tr: &Transitions) -> anyho
             tr.act_dim
         );
     }
-    let mine = reg::algo::load_policy(&args.ckpt)?;
-    let theirs = reg::algo::load_policy(other)?;
+    let mine = learner.policy()?;
     // Every 100th state is plenty for a mean.
     let obs: Vec<f64> = (0..tr.len())
         .step_by(100)

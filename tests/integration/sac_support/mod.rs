@@ -1,7 +1,6 @@
 //! Shared by the SAC test modules (`algo_sac`, `algo_sac_run`): a small configuration, run
 //! options, and readers for a run's log, replay file and learner state.
 
-use candle_core::Tensor;
 use reg::algo::sac::{SacConfig, SacLearner, SacOptions};
 use reg::data::{Dataset, ReadOptions};
 use serde_json::Value;
@@ -56,14 +55,10 @@ pub fn read_replay(path: &Path) -> Dataset {
 
 /// Every parameter and Adam moment of a SAC learner, by name, as raw f32 bits.
 pub fn state_bits(l: &SacLearner) -> Vec<(String, Vec<u32>)> {
-    let mut tensors: Vec<(String, Tensor)> = l
-        .nets
-        .named_vars()
-        .into_iter()
-        .map(|(n, v)| (n, v.as_tensor().clone()))
-        .collect();
-    tensors.extend(l.opt.actor.state_tensors("actor"));
-    tensors.extend(l.opt.critic.state_tensors("critic"));
-    tensors.extend(l.opt.alpha.state_tensors("alpha"));
-    crate::train_support::tensor_bits(tensors)
+    let moments = [
+        l.opt.actor.state_tensors("actor"),
+        l.opt.critic.state_tensors("critic"),
+        l.opt.alpha.state_tensors("alpha"),
+    ];
+    crate::train_support::learner_state_bits(l.nets.named_vars(), moments.into_iter().flatten())
 }

@@ -113,10 +113,15 @@ pub fn random_transitions(
     }
 }
 
-/// Named tensors as raw f32 bits, for bit-for-bit comparisons of learners.
-pub fn tensor_bits(tensors: Vec<(String, candle_core::Tensor)>) -> Vec<(String, Vec<u32>)> {
+/// A learner's parameters (`named_vars`) and then its optimisers' moments
+/// (`state_tensors`), by name, as raw f32 bits, for bit-for-bit comparisons of learners.
+pub fn learner_state_bits(
+    vars: Vec<(String, candle_core::Var)>,
+    moments: impl IntoIterator<Item = (String, candle_core::Tensor)>,
+) -> Vec<(String, Vec<u32>)> {
+    let tensors = vars.into_iter().map(|(n, v)| (n, v.as_tensor().clone()));
     tensors
-        .into_iter()
+        .chain(moments)
         .map(|(n, t)| {
             let v = t.flatten_all().unwrap().to_vec1::<f32>().unwrap();
             (n, v.iter().map(|x| x.to_bits()).collect())
@@ -126,16 +131,12 @@ pub fn tensor_bits(tensors: Vec<(String, candle_core::Tensor)>) -> Vec<(String, 
 
 /// Every parameter and Adam moment of an offline learner, by name, as raw bits.
 pub fn learner_bits(l: &reg::algo::Learner) -> Vec<(String, Vec<u32>)> {
-    let mut tensors: Vec<(String, candle_core::Tensor)> = l
-        .nets
-        .named_vars()
-        .into_iter()
-        .map(|(n, v)| (n, v.as_tensor().clone()))
-        .collect();
-    tensors.extend(l.opt.actor.state_tensors("actor"));
-    tensors.extend(l.opt.value.state_tensors("value"));
-    tensors.extend(l.opt.critic.state_tensors("critic"));
-    tensor_bits(tensors)
+    let moments = [
+        l.opt.actor.state_tensors("actor"),
+        l.opt.value.state_tensors("value"),
+        l.opt.critic.state_tensors("critic"),
+    ];
+    learner_state_bits(l.nets.named_vars(), moments.into_iter().flatten())
 }
 
 /// libhdf5 opens files inheritable and locks them; reg marks each descriptor close-on-exec
