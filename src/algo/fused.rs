@@ -438,12 +438,7 @@ impl candle_core::CustomOp3 for Linear {
         let grad = grad.contiguous()?;
         let delta = match (self.activation, self.derivative.get()) {
             (None, _) => grad,
-            (Some(_), Some(Derivative::Relu(active))) => {
-                grad.apply_op1_no_bwd(&MaskedGrad(active))?
-            }
-            (Some(_), Some(Derivative::Swish(slope))) => {
-                grad.apply_op1_no_bwd(&ScaledGrad(slope))?
-            }
+            (Some(_), Some(derivative)) => grad.apply_op1_no_bwd(&DerivativeGrad(derivative))?,
             (Some(_), None) => {
                 candle_core::bail!("linear backward: the forward pass did not run on the CPU")
             }
@@ -486,50 +481,34 @@ impl candle_core::CustomOp1 for Transpose {
     }
 }
 
-/// `grad · (1 if active else 0)` element by element, the ReLU backward of [`Linear`].
-struct MaskedGrad<'a>(&'a [bool]);
+/// `grad · derivative` element by element, the activation's backward pass in [`Linear`].
+struct DerivativeGrad<'a>(&'a Derivative);
 
-impl candle_core::CustomOp1 for MaskedGrad<'_> {
+impl candle_core::CustomOp1 for DerivativeGrad<'_> {
     fn name(&self) -> &'static str {
-        "reg-masked-grad"
+        "reg-activation-grad"
     }
 
     fn cpu_fwd(&self, storage: &CpuStorage, layout: &Layout) -> Result<(CpuStorage, Shape)> {
         let grad = contiguous_f32(storage, layout, "linear backward")?;
-        if grad.len() != self.0.len() {
+        let outputs = match self.0 {
+            Derivative::Relu(active) => active.len(),
+            Derivative::Swish(slope) => slope.len(),
+        };
+        if grad.len() != outputs {
             candle_core::bail!(
-                "linear backward: gradient {:?} for {} outputs",
-                layout.shape(),
-                self.0.len()
+                "linear backward: gradient {:?} for {outputs} outputs",
+                layout.shape()
             );
         }
-        let out = grad
-            .iter()
-            .zip(self.0)
-            .map(|(&g, &a)| g * if a { 1.0 } else { 0.0 })
-            .collect();
-        Ok((CpuStorage::F32(out), layout.shape().clone()))
-    }
-}
-
-/// `grad · slope` element by element, the swish backward of [`Linear`].
-struct ScaledGrad<'a>(&'a [f32]);
-
-impl candle_core::CustomOp1 for ScaledGrad<'_> {
-    fn name(&self) -> &'static str {
-        "reg-scaled-grad"
-    }
-
-    fn cpu_fwd(&self, storage: &CpuStorage, layout: &Layout) -> Result<(CpuStorage, Shape)> {
-        let grad = contiguous_f32(storage, layout, "linear backward")?;
-        if grad.len() != self.0.len() {
-            candle_core::bail!(
-                "linear backward: gradient {:?} for {} outputs",
-                layout.shape(),
-                self.0.len()
-            );
-        }
-        let out = grad.iter().zip(self.0).map(|(&g, &s)| g * s).collect();
+        let out = match self.0 {
+            Derivative::Relu(active) => grad
+                .iter()
+                .zip(active)
+                .map(|(&g, &a)| g * if a { 1.0 } else { 0.0 })
+                .collect(),
+            Derivative::Swish(slope) => grad.iter().zip(slope).map(|(&g, &s)| g * s).collect(),
+        };
         Ok((CpuStorage::F32(out), layout.shape().clone()))
     }
 }
