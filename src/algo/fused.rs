@@ -415,10 +415,10 @@ impl candle_core::CustomOp3 for Linear {
                         // candle: silu `v / (1 + exp(-v))`; its backward's sigmoid
                         // `recip(exp(-v) * 1 + 1)` and `sigmoid * (node * -1 + 1) + node`
                         // (`x * 1` is `x`, and `x * -1 + 1` is `1 - x`, exactly).
-                        let y = pre / (1.0 + e);
+                        let silu = pre / (1.0 + e);
                         let sigmoid = (e + 1.0).recip();
-                        *v = y;
-                        sigmoid * (1.0 - y) + y
+                        *v = silu;
+                        sigmoid * (1.0 - silu) + silu
                     }));
                 }
                 let _ = self.derivative.set(Derivative::Swish(slope));

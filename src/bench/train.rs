@@ -216,7 +216,10 @@ fn sac_benchmark(
     let sac_config = SacConfig {
         seed: config.seed,
         batch_size: config.sac_batch_size,
-        hidden: config.hidden.clone().unwrap_or(defaults.hidden.clone()),
+        hidden: config
+            .hidden
+            .clone()
+            .unwrap_or_else(|| defaults.hidden.clone()),
         warmup: config.warmup.max(1),
         ..defaults
     };
