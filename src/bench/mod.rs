@@ -346,7 +346,7 @@ mod tests {
     fn train_and_eval_benchmarks_report_their_rows() {
         let config = TrainBenchConfig {
             hidden: Some(vec![16, 16]),
-            batch_size: 8,
+            batch_size: Some(8),
             warmup: 1,
             steps: 2,
             repeats: 1,
@@ -401,14 +401,13 @@ mod tests {
     }
 
     #[test]
-    fn antmaze_rows_train_the_networks_reg_train_gives_each_algorithm_there() {
+    fn antmaze_rows_train_the_networks_and_batches_reg_train_gives_each_algorithm_there() {
         let config = TrainBenchConfig {
             env: "antmaze-umaze".into(),
             algos: vec![
                 ("reg".into(), crate::algo::Algo::Reg, 0.4),
                 ("iql".into(), crate::algo::Algo::Iql, 0.0),
             ],
-            batch_size: 4,
             warmup: 1,
             steps: 1,
             repeats: 1,
@@ -419,16 +418,16 @@ mod tests {
         let ms = train_benchmarks(&config).unwrap();
         let column =
             |m: &Measurement, key: &str| m.config.iter().find(|(k, _)| k == key).unwrap().1.clone();
-        let rows: Vec<[String; 4]> = ms
+        let rows: Vec<[String; 5]> = ms
             .iter()
             .filter(|m| m.name == "train_step")
-            .map(|m| ["obs_dim", "act_dim", "hidden", "activation"].map(|k| column(m, k)))
+            .map(|m| ["obs_dim", "act_dim", "hidden", "activation", "batch"].map(|k| column(m, k)))
             .collect();
         assert_eq!(
             rows,
             [
-                ["29", "8", "[256,256,128,64]", "swish"].map(String::from),
-                ["29", "8", "[256,256]", "relu"].map(String::from),
+                ["29", "8", "[256,256,128,64]", "swish", "512"].map(String::from),
+                ["29", "8", "[256,256]", "relu", "256"].map(String::from),
             ]
         );
         let unknown = TrainBenchConfig {

@@ -24,8 +24,9 @@ pub struct TrainBenchConfig {
     /// trains: hopper 256×256 ReLU; AntMaze REG and BC [256, 256, 128, 64] swish, IQL
     /// 256×256 ReLU.
     pub env: String,
-    /// Minibatch size.
-    pub batch_size: usize,
+    /// Minibatch size of every offline row instead of each algorithm's own `reg train`
+    /// default (REG and BC 512, IQL 256); also the batch of the matmul rows (default 512).
+    pub batch_size: Option<usize>,
     /// Hidden layer widths of every network instead of the env's defaults (the SAC rows:
     /// instead of SAC's 256×256).
     pub hidden: Option<Vec<usize>>,
@@ -63,7 +64,7 @@ impl Default for TrainBenchConfig {
                 ("bc".into(), Algo::Bc, 0.0),
             ],
             env: "hopper".into(),
-            batch_size: 512,
+            batch_size: None,
             hidden: None,
             warmup: 5,
             steps: 50,
@@ -114,7 +115,9 @@ fn bench_train_config(config: &TrainBenchConfig, algo: Algo, lambda: f64) -> Tra
     if let Some(hidden) = &config.hidden {
         c.hidden = hidden.clone();
     }
-    c.batch_size = config.batch_size;
+    if let Some(batch_size) = config.batch_size {
+        c.batch_size = batch_size;
+    }
     c.seed = config.seed;
     c
 }
@@ -299,7 +302,8 @@ fn matmul_benchmarks(config: &TrainBenchConfig) -> Result<Vec<Measurement>, Benc
         .as_ref()
         .and_then(|h| h.first().copied())
         .unwrap_or(256);
-    let b = config.batch_size;
+    // REG's minibatch, the largest of the offline rows'.
+    let b = config.batch_size.unwrap_or(512);
     let products = (10 * config.steps).max(100);
     let mut out = Vec::new();
     for (label, (m, k, n)) in [("forward", (b, h, h)), ("weight_grad", (h, b, h))] {

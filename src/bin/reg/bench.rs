@@ -59,9 +59,10 @@ pub struct Args {
     /// REG and BC [256, 256, 128, 64] swish, IQL 256×256 ReLU; locomotion 256×256 ReLU).
     #[arg(long, default_value = "hopper")]
     train_env: String,
-    /// Minibatch size of the training group's REG, IQL and BC rows.
-    #[arg(long, default_value_t = 512)]
-    batch_size: usize,
+    /// Minibatch size of the training group's REG, IQL and BC rows; default each algorithm's
+    /// own `reg train` default (REG and BC 512, IQL 256).
+    #[arg(long)]
+    batch_size: Option<usize>,
     /// Minibatch size of the training group's SAC rows.
     #[arg(long, default_value_t = 256)]
     sac_batch_size: usize,
