@@ -257,6 +257,18 @@ impl CheckpointFile {
         })
     }
 
+    /// Checks the metadata's `key` = `value` against axis `axis` of tensor `tensor`'s shape
+    /// (before networks are built from the metadata's widths).
+    pub fn check_dim(
+        &self,
+        key: &str,
+        value: usize,
+        tensor: &str,
+        axis: usize,
+    ) -> Result<(), AlgoError> {
+        self.raw.check_dim(key, value, tensor, axis)
+    }
+
     /// `(shape, values)` of the f32 tensor `name`; an error names it when missing.
     pub fn tensor(&self, name: &str) -> Result<(Vec<usize>, Vec<f32>), AlgoError> {
         let st = self.raw.tensors()?;
@@ -333,6 +345,30 @@ impl Raw {
             .map_err(|e| ckpt_err(&self.path, format!("metadata key `{key}`: {e}")))
     }
 
+    /// Checks the metadata's `key` = `value` against axis `axis` of tensor `tensor`'s shape.
+    fn check_dim(
+        &self,
+        key: &str,
+        value: usize,
+        tensor: &str,
+        axis: usize,
+    ) -> Result<(), AlgoError> {
+        let st = SafeTensors::deserialize(&self.bytes)
+            .map_err(|e| ckpt_err(&self.path, format!("corrupt tensor data ({e})")))?;
+        let shape = st
+            .tensor(tensor)
+            .map_err(|_| ckpt_err(&self.path, format!("tensor {tensor} is missing")))?
+            .shape()
+            .to_vec();
+        if shape.get(axis) != Some(&value) {
+            return Err(ckpt_err(
+                &self.path,
+                format!("metadata key `{key}` is {value}, but tensor {tensor} has shape {shape:?}"),
+            ));
+        }
+        Ok(())
+    }
+
     fn info(&self) -> Result<CheckpointInfo, AlgoError> {
         if self.meta.get("algo").map(String::as_str) == Some(super::sac::ALGO) {
             return Err(ckpt_err(
@@ -345,10 +381,17 @@ impl Raw {
         config
             .validate()
             .map_err(|e| ckpt_err(&self.path, e.to_string()))?;
+        let obs_dim: usize = self.parse("obs_dim")?;
+        let act_dim: usize = self.parse("act_dim")?;
+        // The networks are built from these before a tensor is read: checked against the
+        // stored policy first, so that a header claiming huge widths fails here rather than
+        // aborting on memory.
+        self.check_dim("obs_dim", obs_dim, "actor.l0.weight", 1)?;
+        self.check_dim("act_dim", act_dim, "actor.log_std", 0)?;
         Ok(CheckpointInfo {
             env: self.get("env")?.to_string(),
-            obs_dim: self.parse("obs_dim")?,
-            act_dim: self.parse("act_dim")?,
+            obs_dim,
+            act_dim,
             dataset: self.get("dataset")?.to_string(),
             dataset_sha256: self.get("dataset_sha256")?.to_string(),
             step: self.parse("step")?,

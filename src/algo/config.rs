@@ -91,6 +91,9 @@ fn fixed_eval_seeds() -> EvalSeeds {
 pub const MAX_BATCH: usize = 1 << 20;
 /// Largest accepted hidden-layer width.
 pub const MAX_WIDTH: usize = 1 << 16;
+/// Most weights accepted between a network's hidden layers, Σ h_i · h_(i+1) (2^26 = 67M:
+/// 256 MiB of f32 per network before its copies and Adam's moments; 256×256 is 65,536).
+pub const MAX_HIDDEN_WEIGHTS: usize = 1 << 26;
 /// Largest accepted number of episodes per evaluation.
 pub const MAX_EVAL_EPISODES: usize = crate::eval::MAX_EPISODES;
 
@@ -100,6 +103,38 @@ pub fn check_size(flag: &str, value: usize, max: usize) -> Result<(), AlgoError>
     if value > max {
         return Err(AlgoError::Config(format!(
             "{flag} {value} is more than the largest accepted, {max}"
+        )));
+    }
+    Ok(())
+}
+
+/// Refuses a learning rate that is negative or not finite, naming its key.
+pub fn check_learning_rates(rates: &[(&str, f64)]) -> Result<(), AlgoError> {
+    match rates.iter().find(|(_, lr)| !(lr.is_finite() && *lr >= 0.0)) {
+        Some((name, _)) => Err(AlgoError::Config(format!("{name} must be finite and >= 0"))),
+        None => Ok(()),
+    }
+}
+
+/// Refuses hidden widths that are empty, zero, wider than [`MAX_WIDTH`] or together hold more
+/// than [`MAX_HIDDEN_WEIGHTS`] weights (a network that size aborts on memory rather than
+/// failing with an error).
+pub fn check_hidden(hidden: &[usize]) -> Result<(), AlgoError> {
+    if hidden.is_empty() || hidden.contains(&0) {
+        return Err(AlgoError::Config(
+            "hidden layer widths must be non-empty and positive".into(),
+        ));
+    }
+    for &w in hidden {
+        check_size("hidden layer width", w, MAX_WIDTH)?;
+    }
+    let weights = hidden
+        .windows(2)
+        .try_fold(0usize, |n, w| n.checked_add(w[0] * w[1]));
+    if weights.is_none_or(|n| n > MAX_HIDDEN_WEIGHTS) {
+        return Err(AlgoError::Config(format!(
+            "hidden layers {hidden:?} hold more than the {MAX_HIDDEN_WEIGHTS} weights accepted \
+             between them"
         )));
     }
     Ok(())
@@ -318,12 +353,7 @@ impl TrainConfig {
         }
         check_size("--batch-size", self.batch_size, MAX_BATCH)?;
         check_size("--eval-episodes", self.eval_episodes, MAX_EVAL_EPISODES)?;
-        if self.hidden.is_empty() || self.hidden.contains(&0) {
-            return bad("hidden layer widths must be non-empty and positive");
-        }
-        if let Some(&w) = self.hidden.iter().max() {
-            check_size("hidden layer width", w, MAX_WIDTH)?;
-        }
+        check_hidden(&self.hidden)?;
         if !(self.alpha.is_finite() && self.alpha >= 0.0) {
             return bad("alpha must be a finite number >= 0");
         }
@@ -335,6 +365,26 @@ impl TrainConfig {
         }
         if !(0.0..=1.0).contains(&self.gamma) || !(0.0..=1.0).contains(&self.tau) {
             return bad("gamma and tau must lie in [0, 1]");
+        }
+        check_learning_rates(&[
+            ("lr_policy", self.lr_policy),
+            ("lr_value", self.lr_value),
+            ("lr_critic", self.lr_critic),
+        ])?;
+        if !((0.0..1.0).contains(&self.adam_beta1) && (0.0..1.0).contains(&self.adam_beta2)) {
+            return bad("adam_beta1 and adam_beta2 must lie in [0, 1)");
+        }
+        if !(self.adam_eps.is_finite() && self.adam_eps > 0.0) {
+            return bad("adam_eps must be finite and > 0");
+        }
+        if !(self.beta.is_finite() && self.beta >= 0.0) {
+            return bad("beta must be a finite number >= 0");
+        }
+        if !(self.max_weight.is_finite() && self.max_weight > 0.0) {
+            return bad("max_weight must be finite and > 0");
+        }
+        if !(self.log_std_min.is_finite() && self.log_std_max.is_finite()) {
+            return bad("log_std_min and log_std_max must be finite");
         }
         if self.log_std_min > self.log_std_max {
             return bad("log_std_min must not exceed log_std_max");

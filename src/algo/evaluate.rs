@@ -4,7 +4,7 @@
 use super::checkpoint::load_policy_with_header;
 use super::AlgoError;
 use crate::envs::EnvError;
-use crate::eval::{canonical_env, evaluate, EvalError, EvalOptions, EvalReport};
+use crate::eval::{canonical_env, evaluate, same_env, EvalError, EvalOptions, EvalReport};
 use std::path::Path;
 
 /// Why a checkpoint could not be evaluated.
@@ -45,12 +45,11 @@ pub fn evaluate_checkpoint(
     let (info, policy) = load_policy_with_header(ckpt)?;
     let env = env.unwrap_or(&info.env);
     let canonical = canonical_env(env)?;
-    let family = |s: &str| s.strip_suffix("-v0").unwrap_or(s).to_string();
     let mismatch = |message: String| CheckpointEvalError::Mismatch {
         path: ckpt.to_path_buf(),
         message,
     };
-    if family(&canonical) != family(&info.env) {
+    if !same_env(&info.env, &canonical) {
         return Err(mismatch(format!(
             "trained on env {} (dataset {}), cannot be evaluated on {canonical}",
             info.env, info.dataset

@@ -139,20 +139,22 @@ impl Dataset {
     /// folder, its `data/` folder or its `main_data.hdf5`: [`minari::read`]), told apart by
     /// content.
     pub fn read(file: &Path, opts: ReadOptions) -> Result<Dataset, DataError> {
-        if file.is_dir() {
-            return match minari::locate(file) {
-                Some((main, meta)) => minari::read(&main, meta.as_deref(), opts),
-                None => Err(DataError::Invalid(format!(
+        let d = if file.is_dir() {
+            match minari::locate(file) {
+                Some((main, meta)) => minari::read(&main, meta.as_deref(), opts)?,
+                None => return Err(DataError::Invalid(format!(
                     "{}: is a folder; a dataset is a D4RL-layout .hdf5 file or a Minari dataset folder (one holding data/main_data.hdf5)",
                     file.display()
                 ))),
-            };
-        }
-        if minari::is_minari_file(&hdf5io::open(file)?) {
+            }
+        } else if minari::is_minari_file(&hdf5io::open(file)?) {
             let meta = file.with_file_name(minari::METADATA);
-            return minari::read(file, meta.is_file().then_some(meta.as_path()), opts);
-        }
-        hdf5io::read(file, opts)
+            minari::read(file, meta.is_file().then_some(meta.as_path()), opts)?
+        } else {
+            hdf5io::read(file, opts)?
+        };
+        minari::check_reference_scores(&d.metadata, file)?;
+        Ok(d)
     }
 
     /// Loads `infos/<name>` into [`Dataset::infos`] where the file has it and the read left

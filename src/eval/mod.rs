@@ -278,3 +278,10 @@ pub fn rollout(
 pub fn canonical_env(name: &str) -> Result<String, EnvError> {
     Ok(envs::registry::resolve(name)?.name().to_string())
 }
+
+/// Whether a policy trained on canonical env `trained_on` may act in canonical env `env`:
+/// the same env, up to AntMaze's goal schedule (the `-v0` names).
+pub fn same_env(trained_on: &str, env: &str) -> bool {
+    let family = |s: &str| s.strip_suffix("-v0").unwrap_or(s).to_string();
+    family(trained_on) == family(env)
+}

@@ -67,6 +67,10 @@ static FONT: &[u8] = include_bytes!("../../assets/fonts/DejaVuSans.ttf");
 /// Font family every figure uses (registered under plotters' sans-serif name).
 pub(crate) const FONT_FAMILY: &str = "sans-serif";
 
+/// Largest accepted image side in pixels (`--width`, `--height`): the bitmap backend's
+/// `width × height × 3` bytes overflow its u32 arithmetic beyond about 37,000 × 37,000.
+pub const MAX_SIDE: u32 = 16_384;
+
 /// Registers the embedded font with plotters once per process.
 pub(crate) fn ensure_font() -> Result<()> {
     static REGISTERED: OnceLock<bool> = OnceLock::new();

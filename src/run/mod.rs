@@ -194,8 +194,9 @@ impl RunDir {
         Ok(best.map(|(_, p)| p))
     }
 
-    /// Creates the directory, takes its lock (held until the returned guard drops), removes
-    /// temporary files an interrupted run left, and says where a run in it starts:
+    /// Creates the directory, refuses one holding files that are not a run's (a fresh run),
+    /// takes its lock (held until the returned guard drops), removes temporary files an
+    /// interrupted run left, and says where a run in it starts:
     /// `Some(checkpoint)` to resume from (only with `resume`), `None` for a fresh run (a stale
     /// `log.jsonl` is then removed). A fresh run refuses a directory that already holds a
     /// checkpoint or a log.
@@ -209,9 +210,39 @@ impl RunDir {
             });
         }
         std::fs::create_dir_all(out).map_err(io_err(out))?;
+        // Before the lock, whose file would be left in a directory that is not a run's.
+        if !resume {
+            self.refuse_foreign_entries()?;
+        }
         let lock = lock::lock(out)?;
         self.remove_stale_temporaries()?;
         Ok((self.start_point(resume)?, lock))
+    }
+
+    /// A fresh run starts only in a directory holding nothing but a run's own files (a
+    /// sweep writes `train.log` before it starts one): its `config.json` and `dataset.json`
+    /// would replace another tool's, and its start removes `.partial` and `.tmp` files.
+    fn refuse_foreign_entries(&self) -> Result<(), RunError> {
+        let entries = std::fs::read_dir(&self.path).map_err(io_err(&self.path))?;
+        let mut foreign: Vec<String> = entries
+            .flatten()
+            .map(|e| e.file_name().to_string_lossy().into_owned())
+            .filter(|name| !is_run_entry(name))
+            .collect();
+        if foreign.is_empty() {
+            return Ok(());
+        }
+        foreign.sort();
+        let more = foreign.len().saturating_sub(5);
+        foreign.truncate(5);
+        Err(RunError::State {
+            path: self.path.clone(),
+            message: format!(
+                "holds files that are not a run's ({}{}): a run starts in a new or empty directory; choose another --out",
+                foreign.join(", "),
+                if more > 0 { format!(" and {more} more") } else { String::new() }
+            ),
+        })
     }
 
     fn start_point(&self, resume: bool) -> Result<Option<PathBuf>, RunError> {
@@ -239,8 +270,8 @@ impl RunDir {
     }
 
     /// Removes the temporary files an interrupted write left in the directory and its
-    /// `record/`: `.<name>.tmp` (checkpoints, logs, record chunks) and `<name>.partial` (HDF5
-    /// files, and their writers' `<name>.partial.lock`).
+    /// `record/`: `.<name>.tmp` (checkpoints, logs, record chunks) and the replay buffer's
+    /// `replay.hdf5.partial` (and its writer's `.partial.lock`).
     fn remove_stale_temporaries(&self) -> Result<(), RunError> {
         for dir in [self.path.clone(), self.path.join(RECORD_DIR)] {
             let Ok(entries) = std::fs::read_dir(&dir) else {
@@ -248,7 +279,8 @@ impl RunDir {
             };
             for entry in entries.flatten() {
                 let name = entry.file_name().to_string_lossy().into_owned();
-                let hdf5_partial = name.ends_with(".partial") || name.ends_with(".partial.lock");
+                let hdf5_partial = name == format!("{REPLAY_FILE}.partial")
+                    || name == format!("{REPLAY_FILE}.partial.lock");
                 if (name.starts_with('.') && name.ends_with(".tmp")) || hdf5_partial {
                     std::fs::remove_file(entry.path()).map_err(io_err(&entry.path()))?;
                 }
@@ -284,6 +316,37 @@ fn write_json<T: Serialize>(path: &Path, value: &T) -> Result<(), RunError> {
 
 /// The folder of a SAC run's action record (its replay buffer rebuilds from it).
 pub const RECORD_DIR: &str = "record";
+/// A `reg sac` run's replay buffer (rebuilt from `record/` where missing).
+pub const REPLAY_FILE: &str = "replay.hdf5";
+
+/// Whether `name` is one a run directory's writers use: its files, checkpoints, lock,
+/// `record/`, replay buffer and their temporaries.
+fn is_run_entry(name: &str) -> bool {
+    let own = |n: &str| {
+        [
+            CONFIG_FILE,
+            LOG_FILE,
+            FINAL_CHECKPOINT,
+            PROBES_FILE,
+            DATASET_FILE,
+            SUMMARY_FILE,
+            OUTPUT_FILE,
+            lock::LOCK_FILE,
+            RECORD_DIR,
+            REPLAY_FILE,
+        ]
+        .contains(&n)
+            || checkpoint_step(n).is_some()
+    };
+    let temporary = name
+        .strip_prefix('.')
+        .and_then(|n| n.strip_suffix(".tmp"))
+        .is_some_and(own);
+    let partial = [".partial", ".partial.lock"]
+        .iter()
+        .any(|suffix| name.strip_suffix(suffix) == Some(REPLAY_FILE));
+    own(name) || temporary || partial
+}
 
 /// The step of a checkpoint file name `ckpt_<step>.safetensors`.
 pub fn checkpoint_step(file_name: &str) -> Option<usize> {

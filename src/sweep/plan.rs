@@ -138,6 +138,7 @@ mod tests {
             steps: 100_000,
             dir: PathBuf::from("unused"),
             train_args: vec![],
+            settings: toml::Table::new(),
         }
     }
 

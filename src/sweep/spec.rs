@@ -50,6 +50,9 @@ impl TryFrom<toml::Table> for Overrides {
         }
         let batch = take(&mut t, "batch")?;
         let batch_size = take(&mut t, "batch_size")?;
+        if batch.is_some() && batch_size.is_some() {
+            return Err("batch and batch_size are the same setting: give one".into());
+        }
         Ok(Overrides {
             alpha: take(&mut t, "alpha")?,
             lambda: take(&mut t, "lambda")?,
@@ -117,6 +120,17 @@ impl Overrides {
         }
     }
 
+    /// Every override by its config.json key (`batch` as `batch_size`), but `env`: a name,
+    /// which `reg train` records as its canonical env.
+    fn config_table(&self) -> toml::Table {
+        let mut table = toml::Table::from(self.clone());
+        if let Some(batch) = table.remove("batch") {
+            table.insert("batch_size".into(), batch);
+        }
+        table.remove("env");
+        table
+    }
+
     /// The config keys as `reg train`'s `--set` overrides (`key` names them in errors).
     fn config_overrides(&self, key: &str) -> Result<crate::algo::overrides::Overrides, String> {
         let mut o = crate::algo::overrides::Overrides::new();
@@ -159,16 +173,11 @@ impl Overrides {
     /// [`TrainConfig::validate`]: the one place where `reg train`, `--set` and a sweep spec
     /// have their values checked (`key` names the entry in errors). `env` is checked by name.
     fn validate(&self, algo: Algo, key: &str) -> Result<(), String> {
-        let mut table = toml::Table::from(self.clone());
-        if let Some(batch) = table.remove("batch") {
-            table.insert("batch_size".into(), batch);
-        }
-        if let Some(env) = table.remove("env") {
-            let name = env.as_str().unwrap_or_default();
+        if let Some(name) = &self.env {
             crate::envs::registry::resolve(name).map_err(|e| format!("{key}.env: {e}"))?;
         }
         let mut overrides = crate::algo::overrides::Overrides::new();
-        overrides.extend_table(&table, key)?;
+        overrides.extend_table(&self.config_table(), key)?;
         let config = TrainConfig::defaults(algo, "hopper", "hopper-medium-v2");
         overrides
             .apply(&config)?
@@ -400,7 +409,16 @@ impl Spec {
                     .iter()
                     .map(|s| s.to_string())
                     .collect();
-                    train_args.extend(a.overrides.or(&self.common).flags());
+                    let overrides = a.overrides.or(&self.common);
+                    train_args.extend(overrides.flags());
+                    let mut settings = overrides.config_table();
+                    for (key, value) in [
+                        ("algo", toml::Value::String(a.algo.name().into())),
+                        ("steps", toml::Value::Integer(self.steps as i64)),
+                        ("seed", toml::Value::Integer(seed as i64)),
+                    ] {
+                        settings.insert(key.into(), value);
+                    }
                     runs.push(SweepRun {
                         index: runs.len(),
                         dataset: d.name.clone(),
@@ -411,6 +429,7 @@ impl Spec {
                         steps: self.steps,
                         dir,
                         train_args,
+                        settings,
                     });
                 }
             }
@@ -440,6 +459,9 @@ pub struct SweepRun {
     pub dir: PathBuf,
     /// The `reg train` arguments (without the program and without `--resume`).
     pub train_args: Vec<String>,
+    /// The config.json values the spec sets for this run (its overrides, algo, steps and
+    /// seed): what a finished run's summary must record.
+    pub settings: toml::Table,
 }
 
 /// What a run directory holds.

@@ -3,7 +3,9 @@
 
 use super::spec::SweepRun;
 use super::{io_err, SweepError};
+use crate::algo::overrides::Overrides;
 use crate::algo::Algo;
+use crate::algo::TrainConfig;
 use crate::run::log::{EvalRecord, RunLog};
 use crate::run::write_atomic;
 use serde::{Deserialize, Serialize};
@@ -122,6 +124,68 @@ pub(super) fn read_log(run: &SweepRun) -> Result<RunLog, SweepError> {
     })
 }
 
+/// Refuses finished runs whose `summary.json` records other settings than the spec now asks
+/// of them (a value it sets, the algorithm, steps or seed): their scores would enter its
+/// table under settings they were not trained with. A summary whose settings this reg cannot
+/// read (an older version's) is not compared, nor is one that is no summary at all (the
+/// table names it when it reads it).
+pub fn check_finished(spec: &Path, runs: &[SweepRun]) -> Result<(), SweepError> {
+    let mut changed = Vec::new();
+    for run in runs {
+        if run.state()? != super::spec::RunState::Done {
+            continue;
+        }
+        let differences = recorded_differences(run);
+        if !differences.is_empty() {
+            changed.push(format!("{}: {}", run.dir.display(), differences.join(", ")));
+        }
+    }
+    if changed.is_empty() {
+        return Ok(());
+    }
+    let more = changed.len().saturating_sub(5);
+    changed.truncate(5);
+    Err(SweepError::Spec {
+        path: spec.to_path_buf(),
+        message: format!(
+            "finished runs were trained with other settings than the spec asks now (recorded → asked):\n  {}{}\nrestore the spec, or move those runs out of its out folder to train them again",
+            changed.join("\n  "),
+            if more > 0 { format!("\n  and {more} more") } else { String::new() }
+        ),
+    })
+}
+
+/// `key recorded → asked` for each setting of [`SweepRun::settings`] that `run`'s summary
+/// records otherwise.
+fn recorded_differences(run: &SweepRun) -> Vec<String> {
+    let Ok(summary) = RunSummary::read(&run.summary_path()) else {
+        return Vec::new();
+    };
+    let Ok(recorded) = serde_json::from_value::<TrainConfig>(summary.hyperparameters) else {
+        return Vec::new();
+    };
+    let mut settings = Overrides::new();
+    let applied = settings
+        .extend_table(&run.settings, "spec")
+        .and_then(|()| settings.apply(&recorded));
+    let asked = match applied {
+        Ok(asked) => asked,
+        Err(e) => return vec![e],
+    };
+    let (Ok(Value::Object(recorded)), Ok(Value::Object(asked))) =
+        (serde_json::to_value(recorded), serde_json::to_value(asked))
+    else {
+        return Vec::new();
+    };
+    recorded
+        .iter()
+        .filter_map(|(key, was)| {
+            let now = asked.get(key).unwrap_or(&Value::Null);
+            (now != was).then(|| format!("{key} {was} → {now}"))
+        })
+        .collect()
+}
+
 /// The mean normalized score of the last `k` evaluations (up to the run's final step) in a
 /// finished run's log, and their steps.
 pub(super) fn last_evals_score(run: &SweepRun, k: usize) -> Result<(f64, Vec<u64>), SweepError> {
@@ -174,6 +238,7 @@ mod tests {
             steps: 300,
             dir: tmp.path().to_path_buf(),
             train_args: Vec::new(),
+            settings: toml::Table::new(),
         };
         assert_eq!(last_evals_score(&run, 1).unwrap(), (4.0, vec![300]));
         assert_eq!(last_evals_score(&run, 2).unwrap(), (3.0, vec![200, 300]));

@@ -274,7 +274,7 @@ fn collect_with_a_trained_checkpoint() {
     let v: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
     assert_eq!(v["rows"], 200);
     assert_eq!(v["metadata"]["metadata/algorithm"], "bc");
-    // A checkpoint for another env is refused with both widths named.
+    // A checkpoint for another env is refused naming both envs.
     let o = reg(&[
         "collect",
         "--env",
@@ -288,10 +288,29 @@ fn collect_with_a_trained_checkpoint() {
     ]);
     assert!(!o.status.success());
     assert!(
-        stderr(&o).contains("11/3") && stderr(&o).contains("17/6"),
+        stderr(&o).contains("was trained for env hopper, not walker2d"),
         "{}",
         stderr(&o)
     );
+    // So is one for another env of the same widths (Gymnasium's hopper-v5), as reg-eval does.
+    let o = reg(&[
+        "collect",
+        "--env",
+        "hopper-v5",
+        "--policy",
+        ckpt.to_str().unwrap(),
+        "--steps",
+        "5",
+        "--out",
+        dir.path().join("v5.hdf5").to_str().unwrap(),
+    ]);
+    assert_eq!(o.status.code(), Some(1), "{}", stderr(&o));
+    assert!(
+        stderr(&o).contains("was trained for env hopper, not hopper-v5"),
+        "{}",
+        stderr(&o)
+    );
+    assert!(!dir.path().join("v5.hdf5").exists());
 }
 
 /// No command replaces an existing file unless told to (`--force`), and none ever writes
@@ -375,23 +394,40 @@ fn outputs_are_never_overwritten_silently() {
     assert!(concat(&["--force"]).status.success());
 
     // make-dataset checks before its work.
-    let o = reg(&[
-        "make-dataset",
-        "--env",
-        "hopper",
-        "--kind",
-        "random",
-        "--steps",
-        "10",
-        "--quiet",
-        "--out",
-        other.to_str().unwrap(),
-    ]);
+    let make = |out: &Path| {
+        reg(&[
+            "make-dataset",
+            "--env",
+            "hopper",
+            "--kind",
+            "random",
+            "--steps",
+            "10",
+            "--quiet",
+            "--out",
+            out.to_str().unwrap(),
+        ])
+    };
+    let o = make(&other);
     assert!(
         !o.status.success() && stderr(&o).contains("exists; pass --force"),
         "{}",
         stderr(&o)
     );
+    // ...and refuses an --out named as another D4RL dataset (reg train would take that
+    // name's Table 2 preset), where a name of the user's own is theirs to choose.
+    let misnamed = dir.path().join("hopper-medium-v2.hdf5");
+    let o = make(&misnamed);
+    assert_eq!(o.status.code(), Some(1), "{}", stderr(&o));
+    assert!(
+        stderr(&o).contains("named as D4RL's hopper-medium, but this makes hopper-random"),
+        "{}",
+        stderr(&o)
+    );
+    assert!(!misnamed.exists());
+    let own = dir.path().join("my-hopper-data.hdf5");
+    let o = make(&own);
+    assert!(o.status.success(), "{}", stderr(&o));
 }
 
 /// The flip count reads infos/qpos after a read that left the infos on disk: an ant turned

@@ -384,3 +384,100 @@ fn an_unknown_metadata_env_is_quoted_and_a_failed_start_leaves_nothing() {
     );
     assert!(!out.exists(), "a failed start left {}", out.display());
 }
+
+/// Headers that would hang or abort a reader that trusted them: a `metadata/` group linked
+/// into itself (recursion without end), `observations` declaring 10^12 rows it does not store
+/// (a 44 TB allocation aborts the process), a declared array never written (its fill value,
+/// zeros, would pass for rows), observations of width 0, and unsigned flags above i64's
+/// range (read as signed they clipped to another number). Each is refused naming the key.
+#[test]
+fn headers_that_would_hang_abort_or_pass_for_data_are_refused() {
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("hopper-random-v2.hdf5");
+    type Spoil = Box<dyn Fn(&Path)>;
+    let cases: [(Spoil, &[&str]); 5] = [
+        // metadata linked into itself
+        (
+            Box::new(|p| {
+                let _g = hdf5_guard();
+                let f = hdf5::File::open_rw(p).unwrap();
+                f.create_group("metadata").unwrap();
+                f.link_hard("metadata", "metadata/loop").unwrap();
+                f.close().unwrap();
+            }),
+            &["metadata/loop/loop", "nests deeper than 16"],
+        ),
+        // 10^12 declared rows (in every per-row key, so that the row counts agree)
+        (
+            Box::new(|p| {
+                let _g = hdf5_guard();
+                let f = hdf5::File::open_rw(p).unwrap();
+                let rows = 1_000_000_000_000usize;
+                for (key, width) in [("observations", 11), ("actions", 3)] {
+                    f.unlink(key).unwrap();
+                    f.new_dataset::<f32>()
+                        .chunk((1024, width))
+                        .shape((rows, width))
+                        .create(key)
+                        .unwrap();
+                }
+                for key in ["rewards", "terminals"] {
+                    f.unlink(key).unwrap();
+                    f.new_dataset::<f32>()
+                        .chunk(1024)
+                        .shape(rows)
+                        .create(key)
+                        .unwrap();
+                }
+                f.close().unwrap();
+            }),
+            &[
+                "observations",
+                "GiB to read, more than the",
+                "memory available",
+            ],
+        ),
+        // rows declared, never written
+        (
+            Box::new(|p| {
+                let _g = hdf5_guard();
+                let f = hdf5::File::open_rw(p).unwrap();
+                f.unlink("rewards").unwrap();
+                f.new_dataset::<f32>().shape(30).create("rewards").unwrap();
+                f.close().unwrap();
+            }),
+            &["rewards", "declares shape [30] but stores no data"],
+        ),
+        // observations of width 0
+        (
+            Box::new(|p| {
+                let _g = hdf5_guard();
+                let f = hdf5::File::open_rw(p).unwrap();
+                f.unlink("observations").unwrap();
+                f.new_dataset_builder()
+                    .with_data(&Array2::<f32>::zeros((30, 0)))
+                    .create("observations")
+                    .unwrap();
+                f.close().unwrap();
+            }),
+            &["observations", "width of at least 1", "[30, 0]"],
+        ),
+        // uint64 terminal 2^63 + 1
+        (
+            Box::new(|p| {
+                replace(
+                    p,
+                    "terminals",
+                    &Array1::from_shape_fn(30, |i| if i == 5 { (1u64 << 63) + 1 } else { 0 }),
+                )
+            }),
+            &["terminals", "row 5 is 9223372036854775809"],
+        ),
+    ];
+    for (spoil, expect) in cases {
+        write(&path, &good(30), "");
+        spoil(&path);
+        info_fails(&path, expect);
+        std::fs::remove_file(&path).unwrap();
+    }
+}

@@ -389,6 +389,57 @@ fn broken_minari_datasets_are_refused_naming_episode_key_and_row() {
         e.contains("episode_3/infos/x_position") && e.contains("2 wide"),
         "{e}"
     );
+    // Actions of width 0 (T rows of nothing): no rows would be appended for its
+    // observations while its rewards were, misaligning every row after it.
+    let p = broken(&dir.path().join("h"), |f| {
+        let g = f.group("episode_1").unwrap();
+        let t = g.dataset("actions").unwrap().shape()[0];
+        g.unlink("actions").unwrap();
+        g.new_dataset_builder()
+            .with_data(&ndarray::Array2::<f32>::zeros((t, 0)))
+            .create("actions")
+            .unwrap();
+    });
+    let e = read_err(&p);
+    assert!(
+        e.contains("episode_1/actions") && e.contains("width of at least 1"),
+        "{e}"
+    );
+    // Reference scores that would normalize every score to ±inf or NaN, or upside down.
+    for (i, (min, max, key, expect)) in [
+        ("5.0", "5.0", "ref_max_score", "not above ref_min_score 5"),
+        (
+            "3234.3",
+            "-20.2",
+            "ref_max_score",
+            "not above ref_min_score 3234.3",
+        ),
+        (
+            "\"nan\"",
+            "3234.3",
+            "ref_min_score",
+            "finite number, found NaN",
+        ),
+    ]
+    .into_iter()
+    .enumerate()
+    {
+        let p = broken(&dir.path().join(format!("ref{i}")), |_| {});
+        let meta = p.join("data/metadata.json");
+        let text = std::fs::read_to_string(&meta)
+            .unwrap()
+            .replace(
+                "\"ref_max_score\": 3234.3",
+                &format!("\"ref_max_score\": {max}"),
+            )
+            .replace(
+                "\"ref_min_score\": -20.272305",
+                &format!("\"ref_min_score\": {min}"),
+            );
+        std::fs::write(&meta, text).unwrap();
+        let e = read_err(&p);
+        assert!(e.contains(key) && e.contains(expect), "{min}, {max}: {e}");
+    }
     // metadata.json that is not JSON: named.
     let p = broken(&dir.path().join("e"), |_| {});
     std::fs::write(p.join("data/metadata.json"), "{ not json").unwrap();

@@ -479,6 +479,9 @@ fn reg_rollout_runs_every_locomotion_env() {
     let out = reg_cli(&["rollout", "--env", "hoper"]);
     assert!(!out.status.success());
     assert!(String::from_utf8_lossy(&out.stderr).contains("did you mean hopper"));
+    let out = reg_cli(&["rollout", "--env", "hopper", "--episodes", "0"]);
+    assert_eq!(out.status.code(), Some(1));
+    assert!(String::from_utf8_lossy(&out.stderr).contains("--episodes 0 must lie in 1..=100000"));
 }
 
 #[test]

@@ -188,6 +188,55 @@ fn reg_eval_rejects_a_dims_mismatch() {
     assert_eq!(reg::algo::load_policy(&path).unwrap().act_dim(), 2);
 }
 
+/// A checkpoint whose metadata claims widths its tensors do not have (obs_dim 10^12 would
+/// build a 10^12-wide first layer, aborting on memory) is refused naming the key and the
+/// tensor, before any network is built: by `reg-eval`, by the full-state load behind `reg
+/// train --resume` and `reg inspect`, and for a SAC checkpoint by its learner's load.
+#[test]
+fn a_checkpoint_claiming_other_widths_than_its_tensors_is_refused() {
+    let dir = tempfile::tempdir().unwrap();
+    let mut c = TrainConfig::defaults(Algo::Bc, "hopper", "hopper-medium-v2");
+    c.hidden = vec![8];
+    let learner = Learner::new(c, 11, 3, candle_core::Device::Cpu).unwrap();
+    let good = dir.path().join("good.safetensors");
+    checkpoint::save(&learner, "0", &StatsAccumulator::default(), &good).unwrap();
+    let claims = |src: &Path, key: &str, value: &str, name: &str| {
+        let bytes = std::fs::read(src).unwrap();
+        let (_, header) = safetensors::SafeTensors::read_metadata(&bytes).unwrap();
+        let mut meta = header.metadata().clone().unwrap();
+        meta.insert(key.into(), value.into());
+        let tensors: Vec<(String, candle_core::Tensor)> =
+            candle_core::safetensors::load(src, &candle_core::Device::Cpu)
+                .unwrap()
+                .into_iter()
+                .collect();
+        let out = dir.path().join(name);
+        checkpoint::write_tensors(&out, &tensors, meta.into_iter().collect()).unwrap();
+        out
+    };
+    let wide = claims(&good, "obs_dim", "1000000000000", "wide.safetensors");
+    let expect =
+        "metadata key `obs_dim` is 1000000000000, but tensor actor.l0.weight has shape [8, 11]";
+    let out = reg_eval(&["--ckpt", wide.to_str().unwrap(), "--episodes", "1"]);
+    assert!(!out.status.success());
+    let e = stderr(&out);
+    assert!(e.contains("wide.safetensors") && e.contains(expect), "{e}");
+    let e = checkpoint::load_checkpoint(&wide, &candle_core::Device::Cpu)
+        .err()
+        .unwrap()
+        .to_string();
+    assert!(e.contains(expect), "{e}");
+    let acts = claims(&good, "act_dim", "4000000000", "acts.safetensors");
+    let e = checkpoint::load_checkpoint(&acts, &candle_core::Device::Cpu)
+        .err()
+        .unwrap()
+        .to_string();
+    assert!(
+        e.contains("`act_dim` is 4000000000, but tensor actor.log_std has shape [3]"),
+        "{e}"
+    );
+}
+
 /// A checkpoint for `env` trained a few steps on random transitions of the env's widths.
 fn tiny_checkpoint(dir: &Path, env: &str, obs_dim: usize, act_dim: usize) -> std::path::PathBuf {
     let n = 64;

@@ -511,6 +511,21 @@ fn reg_plot_cli_writes_the_png_and_rejects_bad_logs() {
     );
     assert!(stdout.contains("reg (λ=0): 2 run(s)"), "{stdout}");
     assert_eq!(decode(&out).dimensions(), (800, 450));
+    // A side the bitmap backend's u32 arithmetic would wrap (65536²·3 bytes) is refused.
+    let o = crate::train_support::output(
+        std::process::Command::new(env!("CARGO_BIN_EXE_reg"))
+            .arg("plot")
+            .args(&runs)
+            .args(["--out", "huge.png", "--width", "65536", "--height", "65536"])
+            .current_dir(dir.path()),
+    );
+    assert_eq!(o.status.code(), Some(1));
+    assert!(
+        String::from_utf8_lossy(&o.stderr).contains("--width must lie in 400..=16384"),
+        "{}",
+        String::from_utf8_lossy(&o.stderr)
+    );
+    assert!(!dir.path().join("huge.png").exists());
 
     std::fs::write(
         runs[1].join("log.jsonl"),

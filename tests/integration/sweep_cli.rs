@@ -376,6 +376,30 @@ fn sweep_runs_the_grid_skips_resumes_and_reports() {
         "--resume"
     );
     assert_eq!(std::fs::read_to_string(out.join("summary.md")).unwrap(), md);
+
+    // The spec edited after its runs finished (REG's α, BC's steps): every sweep over it
+    // refuses, naming each run and setting, rather than tabulating old runs as new ones.
+    let edited = spec_text
+        .replace("alpha = 0.5", "alpha = 0.6")
+        .replace("steps = 200", "steps = 300");
+    std::fs::write(dir.join("edited.toml"), &edited).unwrap();
+    for args in [&["--report"][..], &["--dry-run"], &[]] {
+        let o = reg(dir, &[&["sweep", "edited.toml"][..], args].concat());
+        let err = stderr(&o);
+        assert_eq!(o.status.code(), Some(1), "{args:?}: {err}");
+        for needle in [
+            "edited.toml: finished runs were trained with other settings",
+            "hopper-random-v2/reg/seed0: alpha 0.5 → 0.6, steps 200 → 300",
+            "hopper-random-v2/bc/seed0: steps 200 → 300",
+        ] {
+            assert!(err.contains(needle), "{args:?}: {needle:?} in {err}");
+        }
+    }
+    assert_eq!(
+        snapshot(&out.join(datasets[0])),
+        others,
+        "nothing rewritten"
+    );
 }
 
 #[test]
@@ -446,6 +470,19 @@ fn dry_run_and_slurm_describe_the_same_grid() {
     }
     assert!(script.contains("--report"), "documents the reporting step");
     assert!(!dir.join("results").exists(), "--slurm runs nothing");
+    // Never over an existing file: the script itself, or the spec.
+    let spec_before = std::fs::read(dir.join("spec.toml")).unwrap();
+    for file in ["job.sh", "spec.toml"] {
+        let o = reg(dir, &["sweep", "spec.toml", "--slurm", file]);
+        assert_eq!(o.status.code(), Some(1), "{}", stderr(&o));
+        assert!(
+            stderr(&o).contains(&format!("--slurm {file}: the file exists")),
+            "{}",
+            stderr(&o)
+        );
+    }
+    assert_eq!(std::fs::read_to_string(dir.join("job.sh")).unwrap(), script);
+    assert_eq!(std::fs::read(dir.join("spec.toml")).unwrap(), spec_before);
     let syntax =
         crate::train_support::output(Command::new("bash").arg("-n").arg(dir.join("job.sh")));
     assert!(syntax.status.success(), "{}", stderr(&syntax));

@@ -52,6 +52,15 @@ fn bad_specs_fail_naming_the_file_and_the_key() {
             vec!["algos[0].overrides", "alpha must be a finite number >= 0"],
         ),
         (
+            "batch given twice",
+            tiny_spec(
+                &["hopper-medium-v2.hdf5"],
+                &[0],
+                "[[algos]]\nlabel = \"bc\"\nalgo = \"bc\"\noverrides = { batch = 16, batch_size = 32 }\n",
+            ),
+            vec!["batch and batch_size are the same setting"],
+        ),
+        (
             "bad type",
             tiny_spec(&["hopper-medium-v2.hdf5"], &[0], good_algo)
                 .replace("steps = 200", "steps = \"many\""),

@@ -436,6 +436,90 @@ fn a_dataset_whose_env_is_in_doubt_is_refused() {
     );
 }
 
+/// A fresh run refuses a directory holding files that are not a run's: its config.json
+/// and dataset.json would replace another tool's, and its start clears `.partial` files (a
+/// `reg collect` writing there). Nothing in it is touched; a directory with only a sweep's
+/// `train.log` starts.
+#[test]
+fn a_fresh_run_leaves_a_directory_of_other_files_alone() {
+    let dir = tempfile::tempdir().unwrap();
+    let data = hopper_random(dir.path());
+    let out = dir.path().join("project");
+    std::fs::create_dir_all(&out).unwrap();
+    for (name, text) in [
+        ("config.json", "{\"mine\": true}"),
+        ("notes.txt", "keep"),
+        ("data.hdf5.partial", "being written"),
+    ] {
+        std::fs::write(out.join(name), text).unwrap();
+    }
+    let before = std::fs::read_dir(&out).unwrap().count();
+    let o = train_quietly(&data, &out, &["--algo", "bc", "--steps", "2"]);
+    assert_eq!(o.status.code(), Some(1), "{}", text(&o));
+    assert!(
+        text(&o).contains("holds files that are not a run's (data.hdf5.partial, notes.txt)"),
+        "{}",
+        text(&o)
+    );
+    assert_eq!(
+        std::fs::read_to_string(out.join("config.json")).unwrap(),
+        "{\"mine\": true}"
+    );
+    assert_eq!(
+        std::fs::read_to_string(out.join("data.hdf5.partial")).unwrap(),
+        "being written"
+    );
+    assert_eq!(std::fs::read_dir(&out).unwrap().count(), before);
+    let swept = dir.path().join("swept");
+    std::fs::create_dir_all(&swept).unwrap();
+    std::fs::write(swept.join("train.log"), "# reg sweep: ...\n").unwrap();
+    let o = train_quietly(
+        &data,
+        &swept,
+        &["--algo", "bc", "--steps", "2", "--eval-episodes", "1"],
+    );
+    assert!(o.status.success(), "{}", text(&o));
+}
+
+/// Settings that would train on silently wrong numbers (a negative learning rate, an Adam β
+/// of 2, a negative β or clip) or abort on memory (64k × 64k hidden layers, 16 GB each) are
+/// refused naming the key, before any training.
+#[test]
+fn settings_out_of_range_are_refused_naming_the_key() {
+    let dir = tempfile::tempdir().unwrap();
+    let data = hopper_random(dir.path());
+    let cases: [(&str, &str); 8] = [
+        ("lr_policy=-1", "lr_policy must be finite and >= 0"),
+        ("lr_critic=-1e-4", "lr_critic must be finite and >= 0"),
+        (
+            "adam_beta2=2",
+            "adam_beta1 and adam_beta2 must lie in [0, 1)",
+        ),
+        (
+            "adam_beta1=1",
+            "adam_beta1 and adam_beta2 must lie in [0, 1)",
+        ),
+        ("adam_eps=0", "adam_eps must be finite and > 0"),
+        ("beta=-5", "beta must be a finite number >= 0"),
+        ("max_weight=-1", "max_weight must be finite and > 0"),
+        (
+            "hidden=[65536, 65536, 65536]",
+            "hold more than the 67108864 weights accepted",
+        ),
+    ];
+    for (i, (set, expect)) in cases.iter().enumerate() {
+        let out = dir.path().join(format!("run{i}"));
+        let o = train_quietly(
+            &data,
+            &out,
+            &["--algo", "iql", "--steps", "2", "--set", set],
+        );
+        assert!(!o.status.success(), "{set} accepted");
+        assert!(text(&o).contains(expect), "{set}: {}", text(&o));
+        assert!(!text(&o).contains("panicked"), "{}", text(&o));
+    }
+}
+
 /// Size flags are bounded by what makes sense: a huge batch or episode count is a clear error
 /// naming the flag (not a capacity-overflow panic, an 8 GB abort or a run that never ends),
 /// and a batch larger than the dataset names both numbers.

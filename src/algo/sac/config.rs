@@ -119,7 +119,9 @@ impl SacConfig {
         if self.replay_size == 0 {
             return bad("--replay-size must be at least 1");
         }
-        use crate::algo::config::{check_size, MAX_BATCH, MAX_EVAL_EPISODES, MAX_WIDTH};
+        use crate::algo::config::{
+            check_hidden, check_learning_rates, check_size, MAX_BATCH, MAX_EVAL_EPISODES,
+        };
         check_size("--batch-size", self.batch_size, MAX_BATCH)?;
         check_size("--eval-episodes", self.eval_episodes, MAX_EVAL_EPISODES)?;
         // The replay ring is allocated up front: 100M rows of a 111-wide ant is ~100 GB.
@@ -133,24 +135,15 @@ impl SacConfig {
         if self.log_every == 0 {
             return bad("--log-every must be at least 1");
         }
-        if self.hidden.is_empty() || self.hidden.contains(&0) {
-            return bad("hidden layer widths must be non-empty and positive");
-        }
-        if let Some(&w) = self.hidden.iter().max() {
-            check_size("hidden layer width", w, MAX_WIDTH)?;
-        }
+        check_hidden(&self.hidden)?;
         if !(0.0..=1.0).contains(&self.gamma) || !(0.0..=1.0).contains(&self.tau) {
             return bad("gamma and tau must lie in [0, 1]");
         }
-        for (name, lr) in [
+        check_learning_rates(&[
             ("lr_actor", self.lr_actor),
             ("lr_critic", self.lr_critic),
             ("lr_alpha", self.lr_alpha),
-        ] {
-            if !(lr.is_finite() && lr >= 0.0) {
-                return Err(AlgoError::Config(format!("{name} must be finite and >= 0")));
-            }
-        }
+        ])?;
         if !(self.init_alpha.is_finite() && self.init_alpha > 0.0) {
             return bad("init_alpha must be finite and > 0");
         }

@@ -228,6 +228,14 @@ impl SacLearner {
         }
         let config: SacConfig = file.parse("hyperparameters")?;
         config.validate().map_err(|e| err(e.to_string()))?;
+        let (obs, act) = (header.obs_dim, header.act_dim);
+        file.check_dim("obs_dim", obs, "actor.l0.weight", 1)?;
+        file.check_dim(
+            "obs_dim + act_dim",
+            obs.saturating_add(act),
+            "q1.l0.weight",
+            1,
+        )?;
         let mut learner = SacLearner::new(config, header.obs_dim, header.act_dim, device.clone())?;
         file.restore(
             &learner.nets.named_vars(),

@@ -6,8 +6,7 @@ use crate::data::{DataError, Dataset, DatasetWriter, MetaValue, ReadOptions, Tra
 use std::ops::Range;
 use std::path::Path;
 
-/// Name of the replay file in the run directory.
-pub const REPLAY_FILE: &str = "replay.hdf5";
+pub use crate::run::REPLAY_FILE;
 
 /// One env step as the replay buffer stores it.
 #[derive(Debug, Clone, Copy)]

@@ -44,6 +44,7 @@ pub struct Args {
 
 fn load_policy(
     spec: &str,
+    env: &str,
     obs_dim: usize,
     act_dim: usize,
 ) -> anyhow::Result<(Box<dyn Policy>, String)> {
@@ -53,15 +54,21 @@ fn load_policy(
             "random".into(),
         ));
     }
-    let policy = reg::algo::load_policy(std::path::Path::new(spec))
+    let (header, policy) = reg::algo::load_policy_with_header(std::path::Path::new(spec))
         .with_context(|| format!("--policy {spec}: loading the checkpoint"))?;
-    if policy.obs_dim() != obs_dim || policy.act_dim() != act_dim {
-        // The trainer's metadata names the env the checkpoint was made for, when it has it.
-        let trained_for = reg::algo::checkpoint::read_info(std::path::Path::new(spec))
-            .map(|info| format!(" (trained for env {})", info.env))
-            .unwrap_or_default();
+    // As `reg eval`: a policy acts only in the env it was trained for (hopper's widths are
+    // also hopper-v5's).
+    let canonical = reg::eval::canonical_env(env).with_context(|| format!("--env {env}"))?;
+    if !reg::eval::same_env(&header.env, &canonical) {
         anyhow::bail!(
-            "--policy {spec}: the checkpoint{trained_for} has observation/action widths {}/{}, this env needs {obs_dim}/{act_dim}",
+            "--policy {spec}: the checkpoint was trained for env {}, not {canonical}",
+            header.env
+        );
+    }
+    if policy.obs_dim() != obs_dim || policy.act_dim() != act_dim {
+        anyhow::bail!(
+            "--policy {spec}: the checkpoint (trained for env {}) has observation/action widths {}/{}, this env needs {obs_dim}/{act_dim}",
+            header.env,
             policy.obs_dim(),
             policy.act_dim()
         );
@@ -85,7 +92,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         anyhow::bail!("--steps/--episodes must be at least 1");
     }
     let mut env = reg::envs::make(&args.env).with_context(|| format!("--env {}", args.env))?;
-    let (policy, algorithm) = load_policy(&args.policy, env.obs_dim(), env.act_dim())?;
+    let (policy, algorithm) = load_policy(&args.policy, &args.env, env.obs_dim(), env.act_dim())?;
     let policy_file = std::path::Path::new(&args.policy);
     reg::data::prepare_output(&args.out, args.force, &[policy_file]).context("--out")?;
     let cfg = CollectConfig {

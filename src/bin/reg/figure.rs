@@ -2,6 +2,7 @@
 
 use anyhow::Context;
 use reg::plot::regression::{draw_figure, run_experiment, RegressionConfig};
+use reg::plot::MAX_SIDE;
 use std::path::PathBuf;
 
 #[derive(clap::Args)]
@@ -48,8 +49,8 @@ fn regression(a: RegressionArgs) -> anyhow::Result<()> {
     anyhow::ensure!(a.steps > 0, "--steps must be > 0");
     anyhow::ensure!(a.points > 0, "--points must be > 0");
     anyhow::ensure!(
-        a.width >= 300 && a.height >= 300,
-        "--width and --height must be at least 300 pixels"
+        (300..=MAX_SIDE).contains(&a.width) && (300..=MAX_SIDE).contains(&a.height),
+        "--width and --height must lie in 300..={MAX_SIDE} pixels"
     );
     let config = RegressionConfig {
         seed: a.seed,

@@ -5,7 +5,7 @@ use anyhow::Context;
 use indicatif::ProgressBar;
 use reg::data::{Dataset, ReadOptions};
 use reg::recipe::{self, antmaze, Chosen, Kind, RecipeConfig, Selection};
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 
 /// Arguments of `reg make-dataset`.
 #[derive(clap::Args)]
@@ -122,6 +122,31 @@ fn progress_bar(quiet: bool, total: usize) -> ProgressBar {
     bar
 }
 
+/// Refuses an `--out` named as another D4RL dataset than `made`, the one this command makes
+/// (`reg train` takes Table 2's α and λ, and `reg dataset info` D4RL's statistics, from the
+/// file's name). A name that is no D4RL dataset's is the user's to choose.
+fn check_out_name(out: &Path, made: &str) -> anyhow::Result<()> {
+    use reg::envs::registry::strip_d4rl_version;
+    let name = reg::algo::config::dataset_name(&out.to_string_lossy());
+    let base = strip_d4rl_version(&name);
+    let locomotion = ["hopper", "walker2d", "halfcheetah", "ant"]
+        .iter()
+        .any(|robot| {
+            Kind::ALL
+                .iter()
+                .any(|k| base == format!("{robot}-{}", k.name()))
+        });
+    let made = strip_d4rl_version(made);
+    if (locomotion || reg::algo::config::preset(base).is_some()) && base != made {
+        anyhow::bail!(
+            "--out {}: named as D4RL's {base}, but this makes {made}; name it {made}-v2.hdf5 or \
+             a name of your own (reg train picks Table 2's alpha and lambda by the file's name)",
+            out.display()
+        );
+    }
+    Ok(())
+}
+
 /// Runs `reg make-dataset`.
 pub fn run(args: Args) -> anyhow::Result<()> {
     let is_antmaze = matches!(
@@ -141,6 +166,11 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         );
     };
     let out = args.out.clone().unwrap_or_default();
+    if !args.probe_only {
+        let env =
+            reg::eval::canonical_env(&args.env).with_context(|| format!("--env {}", args.env))?;
+        check_out_name(&out, &format!("{env}-{kind}"))?;
+    }
     let config = RecipeConfig {
         env: args.env,
         kind,
@@ -222,6 +252,7 @@ fn run_antmaze(args: Args) -> anyhow::Result<()> {
         );
     };
     let out = args.out.clone().unwrap_or_default();
+    check_out_name(&out, &reg::algo::config::dataset_name(&args.env))?;
     reg::data::prepare_output(&out, args.force, &[]).context("--out")?;
     let (policy, provenance) = antmaze::goal_policy(run)?;
     println!("policy   {}", provenance.checkpoint.display());

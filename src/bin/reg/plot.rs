@@ -3,6 +3,7 @@
 use anyhow::Context;
 use reg::plot::curves::{draw_learning_curves, DEFAULT_SIZE};
 use reg::plot::runs::{group_runs, read_run, score_curve};
+use reg::plot::MAX_SIDE;
 use std::path::PathBuf;
 
 #[derive(clap::Args)]
@@ -24,8 +25,8 @@ pub struct Args {
 
 pub fn run(args: Args) -> anyhow::Result<()> {
     anyhow::ensure!(
-        args.width >= 400 && args.height >= 300,
-        "--width must be >= 400 and --height >= 300 pixels"
+        (400..=MAX_SIDE).contains(&args.width) && (300..=MAX_SIDE).contains(&args.height),
+        "--width must lie in 400..={MAX_SIDE} and --height in 300..={MAX_SIDE} pixels"
     );
     let runs = args
         .runs

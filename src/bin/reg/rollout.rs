@@ -21,6 +21,12 @@ pub struct Args {
 
 /// Runs `reg rollout`.
 pub fn run(args: Args) -> anyhow::Result<()> {
+    let max = reg::eval::MAX_EPISODES;
+    anyhow::ensure!(
+        (1..=max).contains(&args.episodes),
+        "--episodes {} must lie in 1..={max}",
+        args.episodes
+    );
     let mut env = envs::make(&args.env)?;
     let policy = RandomPolicy::new(env.obs_dim(), env.act_dim());
     let mut rng = ChaCha8Rng::seed_from_u64(args.seed);

@@ -166,6 +166,8 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     }
     let runs = spec.runs();
     let selected = args.select(&spec, &runs)?;
+    // The whole grid: the table written after any run covers every finished one.
+    sweep::check_finished(&args.spec, &runs)?;
     if !args.report {
         spec.check_datasets(&selected)?;
     }
@@ -176,8 +178,23 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         return Ok(());
     }
     if let Some(file) = &args.slurm {
-        std::fs::write(file, sweep::slurm_script(&spec, &selected, &program))
-            .with_context(|| format!("writing {}", file.display()))?;
+        // Never over an existing file (the spec itself, a script being edited).
+        let mut out = match std::fs::OpenOptions::new()
+            .write(true)
+            .create_new(true)
+            .open(file)
+        {
+            Err(e) if e.kind() == std::io::ErrorKind::AlreadyExists => anyhow::bail!(
+                "--slurm {}: the file exists; remove it or name another",
+                file.display()
+            ),
+            opened => opened.with_context(|| format!("writing {}", file.display()))?,
+        };
+        std::io::Write::write_all(
+            &mut out,
+            sweep::slurm_script(&spec, &selected, &program).as_bytes(),
+        )
+        .with_context(|| format!("writing {}", file.display()))?;
         println!(
             "wrote {} ({} runs). Submit it with\n    sbatch {}\nand when all have finished, write the table with\n    reg sweep {} --report",
             file.display(),

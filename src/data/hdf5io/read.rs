@@ -95,6 +95,55 @@ pub(in crate::data) fn descriptor(
         .map_err(damaged(file, key))
 }
 
+/// The whole of `ds` as `T`, after two checks that keep a hostile header from aborting the
+/// process or passing for data: the array must fit in the memory available (an allocation
+/// that fails aborts rather than returning an error), and a non-empty array must store data
+/// (an unwritten one reads as its fill value, zeros that would pass for rows).
+fn read_array<T: hdf5::H5Type>(
+    ds: &hdf5::Dataset,
+    file: &Path,
+    key: &str,
+) -> Result<Vec<T>, DataError> {
+    let shape = ds.shape();
+    let bytes = shape
+        .iter()
+        .try_fold(std::mem::size_of::<T>() as u64, |b, &n| {
+            b.checked_mul(n as u64)
+        });
+    if let (Some(avail), b) = (available_memory(), bytes) {
+        if b.is_none_or(|b| b > avail) {
+            let gib = |b: u64| b as f64 / (1u64 << 30) as f64;
+            let need = b.map_or("more than 2^64 bytes".into(), |b| {
+                format!("{:.1} GiB", gib(b))
+            });
+            return Err(bad(
+                file,
+                key,
+                format!(
+                    "shape {shape:?} needs {need} to read, more than the {:.1} GiB of memory available",
+                    gib(avail)
+                ),
+            ));
+        }
+    }
+    if ds.size() > 0 && ds.storage_size() == 0 {
+        return Err(bad(
+            file,
+            key,
+            format!("declares shape {shape:?} but stores no data"),
+        ));
+    }
+    ds.read_raw::<T>().map_err(damaged(file, key))
+}
+
+/// `MemAvailable` of /proc/meminfo in bytes (None where there is none: the check is skipped).
+fn available_memory() -> Option<u64> {
+    let info = std::fs::read_to_string("/proc/meminfo").ok()?;
+    let line = info.lines().find(|l| l.starts_with("MemAvailable:"))?;
+    let kib: u64 = line.split_whitespace().nth(1)?.parse().ok()?;
+    Some(kib * 1024)
+}
+
 /// A float array (float32 or float64, as D4RL's files hold) read as f32, with its shape.
 /// Integer or bool `observations`, `actions` and `rewards` are refused: no D4RL file has
 /// them, and such a file is not what its name says.
@@ -104,10 +153,7 @@ pub(in crate::data) fn read_floats(
     key: &str,
 ) -> Result<(Vec<f32>, Vec<usize>), DataError> {
     match descriptor(ds, file, key)? {
-        TypeDescriptor::Float(_) => Ok((
-            ds.read_raw::<f32>().map_err(damaged(file, key))?,
-            ds.shape(),
-        )),
+        TypeDescriptor::Float(_) => Ok((read_array::<f32>(ds, file, key)?, ds.shape())),
         other => Err(bad(
             file,
             key,
@@ -125,11 +171,9 @@ pub(in crate::data) fn read_numeric(
     let shape = ds.shape();
     let data = match descriptor(ds, file, key)? {
         TypeDescriptor::Float(_) | TypeDescriptor::Integer(_) | TypeDescriptor::Unsigned(_) => {
-            ds.read_raw::<f32>().map_err(damaged(file, key))?
+            read_array::<f32>(ds, file, key)?
         }
-        TypeDescriptor::Boolean => ds
-            .read_raw::<bool>()
-            .map_err(damaged(file, key))?
+        TypeDescriptor::Boolean => read_array::<bool>(ds, file, key)?
             .into_iter()
             .map(|b| if b { 1.0 } else { 0.0 })
             .collect(),
@@ -160,16 +204,24 @@ pub(in crate::data) fn read_flags(
         )
     };
     match descriptor(ds, file, key)? {
-        TypeDescriptor::Boolean => ds.read_raw::<bool>().map_err(damaged(file, key)),
-        TypeDescriptor::Integer(_) | TypeDescriptor::Unsigned(_) => {
-            let v = ds.read_raw::<i64>().map_err(damaged(file, key))?;
+        TypeDescriptor::Boolean => read_array::<bool>(ds, file, key),
+        TypeDescriptor::Integer(_) => {
+            let v = read_array::<i64>(ds, file, key)?;
+            if let Some(row) = v.iter().position(|&x| x != 0 && x != 1) {
+                return Err(not_a_flag(row, v[row].to_string()));
+            }
+            Ok(v.into_iter().map(|x| x == 1).collect())
+        }
+        // Unsigned apart from signed: a u64 above i64's range would read as a clipped value.
+        TypeDescriptor::Unsigned(_) => {
+            let v = read_array::<u64>(ds, file, key)?;
             if let Some(row) = v.iter().position(|&x| x != 0 && x != 1) {
                 return Err(not_a_flag(row, v[row].to_string()));
             }
             Ok(v.into_iter().map(|x| x == 1).collect())
         }
         TypeDescriptor::Float(_) => {
-            let v = ds.read_raw::<f64>().map_err(damaged(file, key))?;
+            let v = read_array::<f64>(ds, file, key)?;
             if let Some(row) = v.iter().position(|&x| x != 0.0 && x != 1.0) {
                 return Err(not_a_flag(row, v[row].to_string()));
             }
@@ -183,13 +235,18 @@ pub(in crate::data) fn read_flags(
     }
 }
 
-/// Rows and width of a `(N, d)` array.
+/// Rows and width of a `(N, d)` array, `d` at least 1.
 pub(in crate::data) fn matrix_shape(
     shape: &[usize],
     file: &Path,
     key: &str,
 ) -> Result<(usize, usize), DataError> {
     match shape {
+        [_, 0] => Err(bad(
+            file,
+            key,
+            format!("expected shape (N, width) with a width of at least 1, found {shape:?}"),
+        )),
         [n, d] => Ok((*n, *d)),
         _ => Err(bad(
             file,
@@ -363,21 +420,40 @@ fn read_metadata(f: &hdf5::File, file: &Path) -> Result<BTreeMap<String, String>
     let mut out = BTreeMap::new();
     if f.link_exists("metadata") {
         let g = f.group("metadata").map_err(damaged(file, "metadata"))?;
-        visit_metadata(&g, "metadata", file, &mut out)?;
+        let mut groups = 0;
+        visit_metadata(&g, "metadata", 0, &mut groups, file, &mut out)?;
     }
     Ok(out)
 }
 
+/// Deepest nesting and most groups under `metadata/` read: D4RL's files nest a few levels
+/// (a policy's layers) in a few dozen groups; a link back up the tree would recurse forever.
+const METADATA_MAX_DEPTH: usize = 16;
+const METADATA_MAX_GROUPS: usize = 10_000;
+
 fn visit_metadata(
     g: &hdf5::Group,
     prefix: &str,
+    depth: usize,
+    groups: &mut usize,
     file: &Path,
     out: &mut BTreeMap<String, String>,
 ) -> Result<(), DataError> {
+    *groups += 1;
+    if depth > METADATA_MAX_DEPTH || *groups > METADATA_MAX_GROUPS {
+        return Err(bad(
+            file,
+            prefix,
+            format!(
+                "metadata nests deeper than {METADATA_MAX_DEPTH} groups or holds more than \
+                 {METADATA_MAX_GROUPS} (a link to a group above it?)"
+            ),
+        ));
+    }
     for name in g.member_names().map_err(damaged(file, prefix))? {
         let key = format!("{prefix}/{name}");
         if let Ok(sub) = g.group(&name) {
-            visit_metadata(&sub, &key, file, out)?;
+            visit_metadata(&sub, &key, depth + 1, groups, file, out)?;
         } else if let Ok(ds) = g.dataset(&name) {
             out.insert(key, describe_value(&ds));
         }

@@ -24,6 +24,7 @@ mod write;
 pub use read::read;
 pub use write::{prepare_output, write, WriteSpec};
 
+use super::hdf5io::bad;
 use super::DataError;
 use crate::envs::locomotion::Robot;
 use crate::envs::EnvKind;
@@ -70,13 +71,63 @@ fn episode_id(name: &str) -> Option<u64> {
     name.strip_prefix("episode_")?.parse().ok()
 }
 
-/// Minari's reference scores of the dataset, when its metadata has both: Minari's own keys,
-/// or the `metadata/ref_*_score` that `reg dataset convert` keeps them in a D4RL file.
+/// Where a dataset's metadata keeps Minari's reference scores: Minari's own keys, or the
+/// `metadata/ref_*_score` that `reg dataset convert` keeps them in a D4RL file.
+const REFERENCE_PREFIXES: [&str; 2] = ["minari/", "metadata/"];
+
+/// Minari's reference scores of the dataset, when its metadata has both (checked by
+/// [`check_reference_scores`] when the dataset was read).
 pub fn reference_scores(metadata: &BTreeMap<String, String>) -> Option<(f64, f64)> {
-    ["minari/", "metadata/"].iter().find_map(|prefix| {
-        let get = |k: &str| metadata.get(&format!("{prefix}{k}"))?.parse::<f64>().ok();
+    REFERENCE_PREFIXES.iter().find_map(|prefix| {
+        let get = |k: &str| reference_value(metadata, &format!("{prefix}{k}"))?.ok();
         Some((get("ref_min_score")?, get("ref_max_score")?))
     })
+}
+
+/// A reference score's value: absent where the key is missing or null, else the number or
+/// the text that is not one.
+fn reference_value(metadata: &BTreeMap<String, String>, key: &str) -> Option<Result<f64, String>> {
+    let text = metadata.get(key)?;
+    if text == "null" || text == "None" {
+        return None;
+    }
+    Some(text.parse::<f64>().map_err(|_| text.clone()))
+}
+
+/// Refuses reference scores that would normalize every score to ±inf or NaN, or upside
+/// down: each present one must be a finite number, and `ref_max_score` above `ref_min_score`.
+pub fn check_reference_scores(
+    metadata: &BTreeMap<String, String>,
+    file: &Path,
+) -> Result<(), DataError> {
+    for prefix in REFERENCE_PREFIXES {
+        let mut values = [None, None];
+        for (value, name) in values.iter_mut().zip(["ref_min_score", "ref_max_score"]) {
+            let key = format!("{prefix}{name}");
+            match reference_value(metadata, &key) {
+                None => {}
+                Some(Ok(v)) if v.is_finite() => *value = Some(v),
+                Some(found) => {
+                    let found = found.map_or_else(|text| format!("{text:?}"), |v| v.to_string());
+                    return Err(bad(
+                        file,
+                        &key,
+                        format!("expected a finite number, found {found}"),
+                    ));
+                }
+            }
+        }
+        if let [Some(lo), Some(hi)] = values {
+            if hi <= lo {
+                return Err(bad(
+                    file,
+                    &format!("{prefix}ref_max_score"),
+                    format!("is {hi}, not above ref_min_score {lo}: scores would not normalize"),
+                ));
+            }
+        }
+    }
+    Ok(())
 }
 
 /// Gymnasium's id and entry point for an env, where Gymnasium has the same env: D4RL's
