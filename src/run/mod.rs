@@ -221,7 +221,7 @@ impl RunDir {
 
     /// A fresh run starts only in a directory holding nothing but a run's own files (a
     /// sweep writes `train.log` before it starts one): its `config.json` and `dataset.json`
-    /// would replace another tool's, and its start removes `.partial` and `.tmp` files.
+    /// would replace another tool's, and its start removes the `.tmp` files it finds.
     fn refuse_foreign_entries(&self) -> Result<(), RunError> {
         let entries = std::fs::read_dir(&self.path).map_err(io_err(&self.path))?;
         let mut foreign: Vec<String> = entries
