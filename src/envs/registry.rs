@@ -118,7 +118,8 @@ pub fn normalize_name(name: &str) -> String {
     base.to_ascii_lowercase().replace('_', "-")
 }
 
-const ROBOTS: [Robot; 4] = [
+/// The locomotion robots, as D4RL names their datasets (`hopper-medium-v2`, ...).
+pub const ROBOTS: [Robot; 4] = [
     Robot::Hopper,
     Robot::Walker2d,
     Robot::HalfCheetah,

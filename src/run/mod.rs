@@ -279,9 +279,7 @@ impl RunDir {
             };
             for entry in entries.flatten() {
                 let name = entry.file_name().to_string_lossy().into_owned();
-                let hdf5_partial = name == format!("{REPLAY_FILE}.partial")
-                    || name == format!("{REPLAY_FILE}.partial.lock");
-                if (name.starts_with('.') && name.ends_with(".tmp")) || hdf5_partial {
+                if (name.starts_with('.') && name.ends_with(".tmp")) || is_replay_partial(&name) {
                     std::fs::remove_file(entry.path()).map_err(io_err(&entry.path()))?;
                 }
             }
@@ -342,10 +340,15 @@ fn is_run_entry(name: &str) -> bool {
         .strip_prefix('.')
         .and_then(|n| n.strip_suffix(".tmp"))
         .is_some_and(own);
-    let partial = [".partial", ".partial.lock"]
+    own(name) || temporary || is_replay_partial(name)
+}
+
+/// Whether `name` is the replay buffer's file in writing or its writer's lock
+/// (`replay.hdf5.partial`, `replay.hdf5.partial.lock`).
+fn is_replay_partial(name: &str) -> bool {
+    [".partial", ".partial.lock"]
         .iter()
-        .any(|suffix| name.strip_suffix(suffix) == Some(REPLAY_FILE));
-    own(name) || temporary || partial
+        .any(|suffix| name.strip_suffix(suffix) == Some(REPLAY_FILE))
 }
 
 /// The step of a checkpoint file name `ckpt_<step>.safetensors`.

@@ -129,13 +129,11 @@ fn check_out_name(out: &Path, made: &str) -> anyhow::Result<()> {
     use reg::envs::registry::strip_d4rl_version;
     let name = reg::algo::config::dataset_name(&out.to_string_lossy());
     let base = strip_d4rl_version(&name);
-    let locomotion = ["hopper", "walker2d", "halfcheetah", "ant"]
-        .iter()
-        .any(|robot| {
-            Kind::ALL
-                .iter()
-                .any(|k| base == format!("{robot}-{}", k.name()))
-        });
+    let locomotion = reg::envs::registry::ROBOTS.iter().any(|robot| {
+        Kind::ALL
+            .iter()
+            .any(|k| base == format!("{}-{}", robot.name(), k.name()))
+    });
     let made = strip_d4rl_version(made);
     if (locomotion || reg::algo::config::preset(base).is_some()) && base != made {
         anyhow::bail!(

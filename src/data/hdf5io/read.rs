@@ -110,10 +110,10 @@ fn read_array<T: hdf5::H5Type>(
         .try_fold(std::mem::size_of::<T>() as u64, |b, &n| {
             b.checked_mul(n as u64)
         });
-    if let (Some(avail), b) = (available_memory(), bytes) {
-        if b.is_none_or(|b| b > avail) {
+    if let Some(avail) = available_memory() {
+        if bytes.is_none_or(|b| b > avail) {
             let gib = |b: u64| b as f64 / (1u64 << 30) as f64;
-            let need = b.map_or("more than 2^64 bytes".into(), |b| {
+            let need = bytes.map_or("more than 2^64 bytes".into(), |b| {
                 format!("{:.1} GiB", gib(b))
             });
             return Err(bad(
